@@ -1,0 +1,259 @@
+"""The SMPL-X forward pass, in the steps of the paper: blend shapes, joint regression, Rodrigues, rigid transforms,
+linear blend skinning. Pure functions of (model, params); any leading batch shape.
+
+Index letters in einsums: v vertices, c xyz, k blend-shape components, j joints, p pose features (486).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from smplx_jax import _tables
+from smplx_jax._model import SMPLXModel
+from smplx_jax._params import BodyParams
+from smplx_jax._rotation import rodrigues
+
+
+class BodyOutput(eqx.Module):
+    """Result of the full forward pass."""
+
+    vertices: Float[Array, "*b V 3"]
+    """Posed mesh, world metres (translation included)."""
+    joints: Float[Array, "*b 127 3"]
+    """55 kinematic joints, 21 vertex joints, 51 face landmarks, world metres."""
+    rest_joints: Float[Array, "*b 55 3"]
+    """Joints of the shaped body in the rest pose (no translation)."""
+    transforms: Float[Array, "*b 55 4 4"]
+    """Per-joint skinning transforms (reference package's ``A``): rest -> posed, without translation."""
+
+
+class KeypointOutput(eqx.Module):
+    """Result of the keypoints-only pass: the joints and a few chosen vertices, without skinning the whole mesh."""
+
+    joints: Float[Array, "*b 127 3"]
+    points: Float[Array, "*b N 3"]
+    """Posed positions of the chosen vertices, world metres."""
+
+
+def blend_shapes(coefficients: Float[Array, "*b K"], directions: Float[Array, "V 3 K"]) -> Float[Array, "*b V 3"]:
+    """Linear blend shape offsets: sum_k coefficients[k] * directions[..., k]."""
+    return jnp.einsum("...k,vck->...vc", coefficients, directions)
+
+
+def full_pose(model: SMPLXModel, params: BodyParams) -> Float[Array, "*b 55 3"]:
+    """All 55 joint rotations (axis-angle) in SMPL-X order, hand PCA expanded and the hand mean added."""
+    batch = params.global_orient.shape[:-1]
+    left = jnp.einsum("...i,ij->...j", params.left_hand_pose.reshape(*batch, -1), model.hand_components_left)
+    right = jnp.einsum("...i,ij->...j", params.right_hand_pose.reshape(*batch, -1), model.hand_components_right)
+    left = left + model.hand_mean_left
+    right = right + model.hand_mean_right
+    return jnp.concatenate(
+        [
+            params.global_orient[..., None, :],
+            params.body_pose,
+            params.jaw_pose[..., None, :],
+            params.leye_pose[..., None, :],
+            params.reye_pose[..., None, :],
+            left.reshape(*batch, _tables.NUM_HAND_JOINTS, 3),
+            right.reshape(*batch, _tables.NUM_HAND_JOINTS, 3),
+        ],
+        axis=-2,
+    )
+
+
+def pose_features(rotations: Float[Array, "*b 55 3 3"]) -> Float[Array, "*b 486"]:
+    """Pose-corrective blend shape drivers: (R_j - I) of joints 1..54, flattened row-major."""
+    eye = jnp.eye(3, dtype=rotations.dtype)
+    return (rotations[..., 1:, :, :] - eye).reshape(*rotations.shape[:-3], _tables.NUM_POSE_BASIS)
+
+
+def _levels(parents: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Joints grouped by depth in the tree (root excluded): [(joints, their parents), ...], shallowest first."""
+    depth = [0] * len(parents)
+    for j in range(1, len(parents)):
+        depth[j] = depth[parents[j]] + 1
+    levels = []
+    for d in range(1, max(depth) + 1):
+        joints = np.array([j for j in range(len(parents)) if depth[j] == d])
+        levels.append((joints, np.array([parents[j] for j in joints])))
+    return levels
+
+
+def rigid_transforms(
+    rotations: Float[Array, "*b J 3 3"], rest_joints: Float[Array, "*b J 3"], parents: tuple[int, ...]
+) -> tuple[Float[Array, "*b J 3"], Float[Array, "*b J 3 3"], Float[Array, "*b J 3"]]:
+    """Walk the kinematic tree level by level (all joints of one depth at once).
+
+    Returns the posed joints, and each joint's skinning transform x -> A_R x + A_t that maps rest-pose points to
+    posed points (the rest joint removed, as in the reference package's ``A``).
+    """
+    parent_index = np.array(parents)
+    offsets = rest_joints - jnp.where(
+        (parent_index >= 0)[:, None], rest_joints[..., np.maximum(parent_index, 0), :], 0.0
+    )
+    global_r = rotations
+    global_t = offsets
+    for joints, joint_parents in _levels(parents):
+        parent_r = global_r[..., joint_parents, :, :]
+        parent_t = global_t[..., joint_parents, :]
+        # G_j = G_parent @ [R_j | offset_j]
+        new_r = parent_r @ rotations[..., joints, :, :]
+        new_t = jnp.einsum("...jab,...jb->...ja", parent_r, offsets[..., joints, :]) + parent_t
+        global_r = global_r.at[..., joints, :, :].set(new_r)
+        global_t = global_t.at[..., joints, :].set(new_t)
+    skin_t = global_t - jnp.einsum("...jab,...jb->...ja", global_r, rest_joints)
+    return global_t, global_r, skin_t
+
+
+def skin(
+    weights: Float[Array, "V J"],
+    skin_r: Float[Array, "*b J 3 3"],
+    skin_t: Float[Array, "*b J 3"],
+    points: Float[Array, "*b V 3"],
+) -> Float[Array, "*b V 3"]:
+    """Linear blend skinning: x_v' = sum_j w_vj (A_R_j x_v + A_t_j)."""
+    blended_r = jnp.einsum("vj,...jab->...vab", weights, skin_r)
+    blended_t = jnp.einsum("vj,...ja->...va", weights, skin_t)
+    return jnp.einsum("...vab,...vb->...va", blended_r, points) + blended_t
+
+
+def _landmarks(vertices, lmk_vertex_ids, lmk_bary_coords):
+    """Barycentric face landmarks: sum_i bary[l, i] * vertices[ids[l, i]]."""
+    return jnp.einsum("...lic,li->...lc", vertices[..., lmk_vertex_ids, :], lmk_bary_coords)
+
+
+def _check_params(model: SMPLXModel, params: BodyParams) -> None:
+    """Trace-time check that the parameters fit the model, with a message naming the field."""
+    batch = params.global_orient.shape[:-1]
+    hand = (model.num_hand_pose,) if model.use_pca else (_tables.NUM_HAND_JOINTS, 3)
+    expected = {
+        "betas": (model.num_betas,), "expression": (model.num_expression,), "global_orient": (3,), "transl": (3,),
+        "body_pose": (_tables.NUM_BODY_JOINTS, 3), "jaw_pose": (3,), "leye_pose": (3,), "reye_pose": (3,),
+        "left_hand_pose": hand, "right_hand_pose": hand,
+    }
+    for name, tail in expected.items():
+        shape = getattr(params, name).shape
+        if shape != batch + tail:
+            raise ValueError(
+                f"BodyParams.{name} has shape {shape}, expected {batch + tail} for this model "
+                f"(batch {batch}; model {model.name}: {model.num_betas} betas, {model.num_expression} expression, "
+                f"{'PCA' if model.use_pca else 'axis-angle'} hands)"
+            )
+
+
+def forward(model: SMPLXModel, params: BodyParams) -> BodyOutput:
+    """SMPL-X forward pass: the posed mesh and the 127 joints, as the reference ``smplx`` package 0.1.28 computes them.
+
+    Args:
+        model: from :func:`smplx_jax.load_model`.
+        params: :class:`BodyParams` with any leading batch shape ``*b``.
+    Returns:
+        :class:`BodyOutput` with vertices ``(*b, V, 3)`` and joints ``(*b, 127, 3)`` in metres.
+    """
+    _check_params(model, params)
+    coefficients = jnp.concatenate([params.betas, params.expression], axis=-1)
+    directions = jnp.concatenate([model.shapedirs, model.exprdirs], axis=-1)
+    v_shaped = model.v_template + blend_shapes(coefficients, directions)
+    rest_joints = jnp.einsum("jv,...vc->...jc", model.J_regressor, v_shaped)
+    rotations = rodrigues(full_pose(model, params))
+    v_posed = v_shaped + jnp.einsum("...p,vcp->...vc", pose_features(rotations), model.posedirs)
+    joints, skin_r, skin_t = rigid_transforms(rotations, rest_joints, model.parents)
+    vertices = skin(model.weights, skin_r, skin_t, v_posed)
+    extra = vertices[..., np.asarray(model.extra_vertex_ids), :]
+    landmarks = _landmarks(vertices, model.lmk_vertex_ids, model.lmk_bary_coords)
+    transl = params.transl[..., None, :]
+    all_joints = jnp.concatenate([joints, extra, landmarks], axis=-2) + transl
+    transforms = jnp.concatenate([skin_r, skin_t[..., None]], axis=-1)
+    bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0], dtype=skin_r.dtype), transforms.shape[:-2] + (1, 4))
+    return BodyOutput(
+        vertices=vertices + transl,
+        joints=all_joints,
+        rest_joints=rest_joints,
+        transforms=jnp.concatenate([transforms, bottom], axis=-2),
+    )
+
+
+class PointModel(eqx.Module):
+    """The part of a model that the keypoints-only pass needs: joint regression folded into (55, 3, K) blend shapes,
+    and the template, blend shapes, pose correctives and weights of only the chosen vertices."""
+
+    joint_template: Float[Array, "55 3"]
+    joint_dirs: Float[Array, "55 3 K"]
+    v_template: Float[Array, "N 3"]
+    dirs: Float[Array, "N 3 K"]
+    posedirs: Float[Array, "N 3 486"]
+    weights: Float[Array, "N 55"]
+    hand_components_left: Float[Array, "P 45"]
+    hand_components_right: Float[Array, "P 45"]
+    hand_mean_left: Float[Array, "45"]
+    hand_mean_right: Float[Array, "45"]
+    extra_rows: Int[Array, "21"]
+    lmk_rows: Int[Array, "51 3"]
+    lmk_bary_coords: Float[Array, "51 3"]
+    point_rows: Int[Array, "M"]
+    parents: tuple[int, ...] = eqx.field(static=True)
+    num_betas: int = eqx.field(static=True)
+
+
+def select_points(model: SMPLXModel, vertex_ids: tuple[int, ...] | np.ndarray = ()) -> PointModel:
+    """Precompute what the keypoints-only pass needs for these vertices (plus the extra joints and landmarks)."""
+    requested = np.asarray(vertex_ids, dtype=np.int64).reshape(-1)
+    if requested.size and (requested.min() < 0 or requested.max() >= model.num_vertices):
+        raise ValueError(f"vertex_ids must lie in 0..{model.num_vertices - 1}, found {requested.min()}..{requested.max()}")
+    lmk_ids = np.asarray(model.lmk_vertex_ids)
+    extra = np.asarray(model.extra_vertex_ids)
+    needed, inverse = np.unique(np.concatenate([extra, lmk_ids.reshape(-1), requested]), return_inverse=True)
+    rows_extra = inverse[: extra.size]
+    rows_lmk = inverse[extra.size : extra.size + lmk_ids.size].reshape(lmk_ids.shape)
+    rows_points = inverse[extra.size + lmk_ids.size :]
+    directions = jnp.concatenate([model.shapedirs, model.exprdirs], axis=-1)
+    return PointModel(
+        joint_template=model.J_regressor @ model.v_template,
+        joint_dirs=jnp.einsum("jv,vck->jck", model.J_regressor, directions),
+        v_template=model.v_template[needed],
+        dirs=directions[needed],
+        posedirs=model.posedirs[needed],
+        weights=model.weights[needed],
+        hand_components_left=model.hand_components_left,
+        hand_components_right=model.hand_components_right,
+        hand_mean_left=model.hand_mean_left,
+        hand_mean_right=model.hand_mean_right,
+        extra_rows=jnp.asarray(rows_extra, jnp.int32),
+        lmk_rows=jnp.asarray(rows_lmk, jnp.int32),
+        lmk_bary_coords=model.lmk_bary_coords,
+        point_rows=jnp.asarray(rows_points, jnp.int32),
+        parents=model.parents,
+        num_betas=model.num_betas,
+    )
+
+
+def pose_points(points_model: PointModel, params: BodyParams) -> KeypointOutput:
+    """Keypoints-only forward pass: 127 joints and the chosen vertices, skinning only those vertices."""
+    coefficients = jnp.concatenate([params.betas, params.expression], axis=-1)
+    rest_joints = points_model.joint_template + jnp.einsum("...k,jck->...jc", coefficients, points_model.joint_dirs)
+    v_shaped = points_model.v_template + blend_shapes(coefficients, points_model.dirs)
+    rotations = rodrigues(full_pose(points_model, params))
+    v_posed = v_shaped + jnp.einsum("...p,vcp->...vc", pose_features(rotations), points_model.posedirs)
+    joints, skin_r, skin_t = rigid_transforms(rotations, rest_joints, points_model.parents)
+    vertices = skin(points_model.weights, skin_r, skin_t, v_posed)
+    extra = vertices[..., points_model.extra_rows, :]
+    landmarks = _landmarks(vertices, points_model.lmk_rows, points_model.lmk_bary_coords)
+    transl = params.transl[..., None, :]
+    return KeypointOutput(
+        joints=jnp.concatenate([joints, extra, landmarks], axis=-2) + transl,
+        points=vertices[..., points_model.point_rows, :] + transl,
+    )
+
+
+def forward_keypoints(
+    model: SMPLXModel, params: BodyParams, vertex_ids: tuple[int, ...] | np.ndarray = ()
+) -> KeypointOutput:
+    """The 127 joints and the posed positions of ``vertex_ids``, without skinning the whole mesh.
+
+    For repeated calls (a solver), build :func:`select_points` once and call :func:`pose_points`.
+    """
+    _check_params(model, params)
+    return pose_points(select_points(model, vertex_ids), params)

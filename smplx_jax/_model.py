@@ -1,0 +1,329 @@
+"""The SMPL-X body model as an immutable pytree, and the loader for the official files and the bundled open model."""
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+from importlib import resources
+from pathlib import Path
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from smplx_jax import _tables
+from smplx_jax._mediapipe_map import KeypointMap, load_keypoint_map
+
+BUNDLED_MODEL = "open_smplx.npz"
+"""File name of the open body model shipped in ``smplx_jax/data`` (built by ``tools/build_open_model.py``)."""
+BUNDLED_KEYPOINT_MAP = "open_model_mediapipe_map.json"
+OFFICIAL_SHAPE_SPACE_DIM = 300
+OFFICIAL_OLD_SHAPE_SPACE_DIM = 10
+NUM_HAND_POSE = _tables.NUM_HAND_JOINTS * 3  # 45
+
+
+class SMPLXModel(eqx.Module):
+    """An SMPL-X body model: template, blend shapes, joint regressor, skinning weights and kinematic tree.
+
+    Arrays are leaves (floats in the model's dtype); the kinematic tree and options are static.
+    """
+
+    v_template: Float[Array, "V 3"]
+    """Mean template mesh in the rest (T) pose, metres."""
+    shapedirs: Float[Array, "V 3 B"]
+    """Shape blend shapes (identity)."""
+    exprdirs: Float[Array, "V 3 E"]
+    """Expression blend shapes."""
+    posedirs: Float[Array, "V 3 486"]
+    """Pose-corrective blend shapes, driven by (R_j - I) of joints 1..54, flattened row-major."""
+    J_regressor: Float[Array, "55 V"]
+    """Rest joints as linear combinations of the shaped template's vertices."""
+    weights: Float[Array, "V 55"]
+    """Linear blend skinning weights; each row sums to one."""
+    faces: Int[Array, "Fc 3"]
+    """Triangles (vertex indices)."""
+    hand_components_left: Float[Array, "P 45"]
+    """PCA basis of the left hand pose (rows), or the identity when PCA is off."""
+    hand_components_right: Float[Array, "P 45"]
+    hand_mean_left: Float[Array, "45"]
+    """Mean left-hand pose added to the hand pose (zeros with ``flat_hand_mean``)."""
+    hand_mean_right: Float[Array, "45"]
+    lmk_vertex_ids: Int[Array, "51 3"]
+    """Vertices of the triangles carrying the 51 face landmarks."""
+    lmk_bary_coords: Float[Array, "51 3"]
+    """Barycentric coordinates of the landmarks in those triangles."""
+    parents: tuple[int, ...] = eqx.field(static=True)
+    extra_vertex_ids: tuple[int, ...] = eqx.field(static=True)
+    use_pca: bool = eqx.field(static=True)
+    flat_hand_mean: bool = eqx.field(static=True)
+    name: str = eqx.field(static=True)
+    sha256: str = eqx.field(static=True)
+    mediapipe_map: KeypointMap | None = eqx.field(static=True)
+
+    @property
+    def num_vertices(self) -> int:
+        return self.v_template.shape[0]
+
+    @property
+    def num_betas(self) -> int:
+        return self.shapedirs.shape[-1]
+
+    @property
+    def num_expression(self) -> int:
+        return self.exprdirs.shape[-1]
+
+    @property
+    def num_hand_pose(self) -> int:
+        """Hand pose parameters per hand: the PCA count with PCA hands, else 45 (15 joints x 3)."""
+        return self.hand_components_left.shape[0] if self.use_pca else NUM_HAND_POSE
+
+    @property
+    def dtype(self):
+        return self.v_template.dtype
+
+
+def _read_npz(path: Path) -> dict[str, object]:
+    try:
+        with np.load(path, allow_pickle=True) as archive:
+            return {key: archive[key] for key in archive.files}
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path}: not a readable .npz archive ({error})") from None
+
+
+class _ChumpyStub:
+    """Stands in for chumpy's array classes when unpickling old model files, keeping only the array data."""
+
+    def __init__(self, *args, **kwargs):
+        self.state = None
+
+    def __setstate__(self, state):
+        self.state = state
+
+    def to_array(self) -> np.ndarray:
+        state = self.state if isinstance(self.state, dict) else {}
+        for key in ("x", "a", "_x"):
+            if key in state:
+                value = state[key]
+                return value.to_array() if isinstance(value, _ChumpyStub) else np.asarray(value)
+        raise ValueError("a chumpy object in the file holds no array data")
+
+
+class _ModelUnpickler(pickle.Unpickler):
+    def find_class(self, module, name):
+        if module.startswith("chumpy"):
+            return _ChumpyStub
+        return super().find_class(module, name)
+
+
+def _read_pkl(path: Path) -> dict[str, object]:
+    try:
+        with open(path, "rb") as handle:
+            data = _ModelUnpickler(handle, encoding="latin1").load()
+    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError) as error:
+        raise ValueError(f"{path}: not a readable SMPL-X .pkl file ({error})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a pickled dict of model arrays, found {type(data).__name__}")
+    out = {}
+    for key, value in data.items():
+        if isinstance(value, _ChumpyStub):
+            value = value.to_array()
+        elif hasattr(value, "toarray") and hasattr(value, "tocsr"):  # scipy.sparse, without importing scipy
+            value = value.toarray()
+        out[key] = value
+    return out
+
+
+def _array(data: dict, key: str, path: Path, shape: tuple, kind: str = "float") -> np.ndarray:
+    """Fetch ``data[key]`` as an array of ``shape`` (None = any size), or raise naming the file, key and shapes."""
+    if key not in data:
+        raise ValueError(f"{path}: missing key '{key}' (expected an array of shape {_shape_text(shape)})")
+    value = data[key]
+    if hasattr(value, "toarray") and hasattr(value, "tocsr"):
+        value = value.toarray()
+    try:
+        value = np.asarray(value, dtype=np.float64 if kind == "float" else np.int64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: key '{key}' is not a numeric array") from None
+    if value.ndim != len(shape) or any(e is not None and e != s for s, e in zip(value.shape, shape)):
+        raise ValueError(f"{path}: key '{key}' has shape {value.shape}, expected {_shape_text(shape)}")
+    if kind == "float" and not np.all(np.isfinite(value)):
+        raise ValueError(f"{path}: key '{key}' contains non-finite values")
+    return value
+
+
+def _shape_text(shape: tuple) -> str:
+    return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+
+
+def _split_shape_space(data: dict, total: int, path: Path) -> int:
+    """Number of identity components in ``shapedirs``; the rest are expression components."""
+    if "shape_space_dim" in data:
+        dim = int(np.asarray(data["shape_space_dim"]))
+        if not 0 < dim <= total:
+            raise ValueError(f"{path}: 'shape_space_dim' is {dim}, expected 1..{total} (shapedirs has {total})")
+        return dim
+    if total >= OFFICIAL_SHAPE_SPACE_DIM + 1:
+        return OFFICIAL_SHAPE_SPACE_DIM
+    if total == 2 * OFFICIAL_OLD_SHAPE_SPACE_DIM:
+        return OFFICIAL_OLD_SHAPE_SPACE_DIM
+    raise ValueError(
+        f"{path}: key 'shapedirs' has {total} components; expected 400 (300 shape + 100 expression) or 20 "
+        "(10 + 10), or a 'shape_space_dim' key saying how many are shape components"
+    )
+
+
+def _parents_from_kintree(kintree: np.ndarray, path: Path) -> tuple[int, ...]:
+    parents = kintree[0].astype(np.int64)
+    parents[parents >= 2**31] = -1
+    if parents[0] != -1 or np.any(parents[1:] < 0) or np.any(parents[1:] >= np.arange(1, len(parents))):
+        raise ValueError(
+            f"{path}: key 'kintree_table' row 0 is not a kinematic tree with the root first and each parent "
+            f"before its child (found {parents.tolist()})"
+        )
+    return tuple(int(p) for p in parents)
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _bundled_path() -> Path:
+    path = Path(str(resources.files("smplx_jax") / "data" / BUNDLED_MODEL))
+    if not path.exists():
+        raise FileNotFoundError(
+            f"the bundled open body model {path} is missing; rebuild it with `python tools/build_open_model.py` "
+            "or pass the path of an official SMPL-X file (load_model(path=...) / --model PATH)"
+        )
+    return path
+
+
+def load_model(
+    path: str | Path | None = None,
+    *,
+    num_betas: int = 10,
+    num_expression: int = 10,
+    use_pca: bool = False,
+    num_pca_comps: int = 12,
+    flat_hand_mean: bool = False,
+    dtype=jnp.float32,
+) -> SMPLXModel:
+    """Load an SMPL-X model file (.npz or .pkl in the official layout), or the bundled open model when ``path`` is None.
+
+    Args:
+        path: an official ``SMPLX_*.npz`` / ``.pkl`` file, or None for the bundled open body model.
+        num_betas: identity components to use (at most what the file has).
+        num_expression: expression components to use (at most what the file has).
+        use_pca: hand poses as ``num_pca_comps`` PCA coefficients instead of 15 x 3 axis-angles.
+        num_pca_comps: PCA components per hand (1..45) when ``use_pca``.
+        flat_hand_mean: if False, the file's mean hand pose is added to the hand pose (as in the reference package).
+        dtype: floating dtype of the arrays.
+    Returns:
+        An immutable :class:`SMPLXModel`.
+    """
+    bundled = path is None
+    path = _bundled_path() if bundled else Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: model file not found")
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder; expected an SMPL-X model file such as SMPLX_NEUTRAL.npz")
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        data = _read_npz(path)
+    elif suffix == ".pkl":
+        data = _read_pkl(path)
+    else:
+        raise ValueError(f"{path}: unknown model file extension '{path.suffix}', expected .npz or .pkl")
+
+    v_template = _array(data, "v_template", path, (None, 3))
+    num_vertices = v_template.shape[0]
+    nj = _tables.NUM_JOINTS
+    faces = _array(data, "f", path, (None, 3), kind="int")
+    if faces.min() < 0 or faces.max() >= num_vertices:
+        raise ValueError(f"{path}: key 'f' indexes vertices outside 0..{num_vertices - 1}")
+    shapedirs_all = _array(data, "shapedirs", path, (num_vertices, 3, None))
+    posedirs = _array(data, "posedirs", path, (num_vertices, 3, _tables.NUM_POSE_BASIS))
+    j_regressor = _array(data, "J_regressor", path, (nj, num_vertices))
+    weights = _array(data, "weights", path, (num_vertices, nj))
+    kintree = _array(data, "kintree_table", path, (2, nj), kind="int")
+    parents = _parents_from_kintree(kintree, path)
+    hands = {}
+    for key in ("hands_componentsl", "hands_componentsr"):
+        hands[key] = _array(data, key, path, (NUM_HAND_POSE, NUM_HAND_POSE))
+    for key in ("hands_meanl", "hands_meanr"):
+        hands[key] = _array(data, key, path, (NUM_HAND_POSE,))
+    lmk_faces_idx = _array(data, "lmk_faces_idx", path, (_tables.NUM_FACE_LANDMARKS,), kind="int")
+    lmk_bary = _array(data, "lmk_bary_coords", path, (_tables.NUM_FACE_LANDMARKS, 3))
+    if lmk_faces_idx.min() < 0 or lmk_faces_idx.max() >= len(faces):
+        raise ValueError(f"{path}: key 'lmk_faces_idx' indexes faces outside 0..{len(faces) - 1}")
+
+    shape_dim = _split_shape_space(data, shapedirs_all.shape[-1], path)
+    expression_dim = shapedirs_all.shape[-1] - shape_dim
+    if not 0 <= num_betas <= shape_dim:
+        raise ValueError(f"{path}: asked for num_betas={num_betas}, but the file has {shape_dim} shape components")
+    if not 0 <= num_expression <= expression_dim:
+        raise ValueError(
+            f"{path}: asked for num_expression={num_expression}, but the file has {expression_dim} expression components"
+        )
+    if use_pca and not 1 <= num_pca_comps <= NUM_HAND_POSE:
+        raise ValueError(f"num_pca_comps={num_pca_comps}: expected 1..{NUM_HAND_POSE} PCA components per hand")
+
+    if "extra_vertex_ids" in data:
+        extra = _array(data, "extra_vertex_ids", path, (_tables.NUM_EXTRA_JOINTS,), kind="int")
+    elif num_vertices == _tables.SMPLX_NUM_VERTICES:
+        extra = np.asarray(_tables.SMPLX_EXTRA_VERTEX_IDS)
+    else:
+        raise ValueError(
+            f"{path}: has {num_vertices} vertices (not SMPL-X's {_tables.SMPLX_NUM_VERTICES}) and no "
+            "'extra_vertex_ids' key (21 vertex ids of the nose, eyes, ears, toes, heels and fingertips)"
+        )
+    if extra.min() < 0 or extra.max() >= num_vertices:
+        raise ValueError(f"{path}: key 'extra_vertex_ids' indexes vertices outside 0..{num_vertices - 1}")
+
+    if bundled:
+        map_path = path.with_name(BUNDLED_KEYPOINT_MAP)
+        mediapipe_map = load_keypoint_map(map_path, num_vertices) if map_path.exists() else None
+    elif num_vertices == _tables.SMPLX_NUM_VERTICES:
+        mediapipe_map = load_keypoint_map(None, num_vertices)
+    else:
+        sidecar = path.with_suffix(".mediapipe.json")
+        mediapipe_map = load_keypoint_map(sidecar, num_vertices) if sidecar.exists() else None
+
+    if use_pca:
+        comps_l = hands["hands_componentsl"][:num_pca_comps]
+        comps_r = hands["hands_componentsr"][:num_pca_comps]
+    else:
+        comps_l = comps_r = np.eye(NUM_HAND_POSE)
+    mean_l, mean_r = hands["hands_meanl"], hands["hands_meanr"]
+    if flat_hand_mean:
+        mean_l, mean_r = np.zeros_like(mean_l), np.zeros_like(mean_r)
+
+    def as_float(x):
+        return jnp.asarray(x, dtype=dtype)
+
+    return SMPLXModel(
+        v_template=as_float(v_template),
+        shapedirs=as_float(shapedirs_all[:, :, :num_betas]),
+        exprdirs=as_float(shapedirs_all[:, :, shape_dim : shape_dim + num_expression]),
+        posedirs=as_float(posedirs),
+        J_regressor=as_float(j_regressor),
+        weights=as_float(weights),
+        faces=jnp.asarray(faces, dtype=jnp.int32),
+        hand_components_left=as_float(comps_l),
+        hand_components_right=as_float(comps_r),
+        hand_mean_left=as_float(mean_l),
+        hand_mean_right=as_float(mean_r),
+        lmk_vertex_ids=jnp.asarray(faces[lmk_faces_idx], dtype=jnp.int32),
+        lmk_bary_coords=as_float(lmk_bary),
+        parents=parents,
+        extra_vertex_ids=tuple(int(i) for i in extra),
+        use_pca=bool(use_pca),
+        flat_hand_mean=bool(flat_hand_mean),
+        name=path.name,
+        sha256=file_sha256(path),
+        mediapipe_map=mediapipe_map,
+    )

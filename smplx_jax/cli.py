@@ -1,0 +1,48 @@
+"""The `smplx-jax` command line: a thin layer over the library; each subcommand lives in `smplx_jax.commands`."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS = ("demo", "detect", "fit", "run", "eval", "render", "forward")
+
+
+def _build_parser(available: dict[str, object]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="smplx-jax", description="Multi-view video to SMPL-X bodies.")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, module in available.items():
+        sub = subparsers.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(sub)
+    return parser
+
+
+def _available_commands() -> dict[str, object]:
+    available = {}
+    for name in COMMANDS:
+        try:
+            available[name] = importlib.import_module(f"smplx_jax.commands.{name}")
+        except ModuleNotFoundError as error:
+            if error.name != f"smplx_jax.commands.{name}":
+                raise
+    return available
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the exit code (0 success, 2 bad input, 130 interrupted)."""
+    available = _available_commands()
+    parser = _build_parser(available)
+    args = parser.parse_args(argv)
+    try:
+        return int(available[args.command].run(args) or 0)
+    except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as error:
+        print(f"smplx-jax {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"smplx-jax {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
