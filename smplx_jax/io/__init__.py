@@ -1,0 +1,28 @@
+"""File formats: calibrations, keypoints and results (readers validate and name the file, camera and field)."""
+
+from smplx_jax.io._animated_glb import save_animated_glb
+from smplx_jax.io._atomic import atomic_write
+from smplx_jax.io._calibration import load_cameras, save_cameras
+from smplx_jax.io._keypoints import Keypoints, load_keypoints, save_keypoints
+from smplx_jax.io._matching import check_image_sizes, match_cameras, rescale_cameras
+from smplx_jax.io._openpose import load_openpose
+from smplx_jax.io._results import full_pose, load_fit, save_amass, save_fit, save_mesh
+
+__all__ = [
+    "Keypoints",
+    "atomic_write",
+    "check_image_sizes",
+    "full_pose",
+    "load_cameras",
+    "load_fit",
+    "load_keypoints",
+    "load_openpose",
+    "match_cameras",
+    "rescale_cameras",
+    "save_amass",
+    "save_animated_glb",
+    "save_cameras",
+    "save_fit",
+    "save_keypoints",
+    "save_mesh",
+]

@@ -1,0 +1,108 @@
+"""EasyMocap / OpenCV FileStorage calibration reader: `intri.yml` + `extri.yml`.
+
+`intri.yml`: `names` (list), `K_<cam>` (3×3), `dist_<cam>` (1×5 or 1×4: k1 k2 p1 p2 [k3]), optional `H_<cam>`,
+`W_<cam>` (image height and width). Without them the image size is estimated as twice the principal point,
+rounded (as Pose2Sim does): check it against the videos with `check_image_sizes`.
+`extri.yml`: `names`, `Rot_<cam>` (3×3) and/or `R_<cam>` (Rodrigues 3×1), `T_<cam>` (3×1, metres), world→camera.
+When both rotations are present they must agree.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from smplx_jax._cameras import Cameras
+from smplx_jax.io._camera_checks import as_array, build_cameras, check_rotation, rodrigues_to_matrix
+
+INTRINSICS_NAME = "intri.yml"
+EXTRINSICS_NAME = "extri.yml"
+ROTATION_AGREEMENT_TOL = 1e-4  # max |Rot - Rodrigues(R)| between the two rotations of one camera
+
+
+def easymocap_pair(path: Path) -> tuple[Path, Path]:
+    """The (intri.yml, extri.yml) pair for a folder holding them or for either file."""
+    folder = path if path.is_dir() else path.parent
+    intri, extri = folder / INTRINSICS_NAME, folder / EXTRINSICS_NAME
+    missing = [p.name for p in (intri, extri) if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(f"{path}: EasyMocap calibration needs {INTRINSICS_NAME} and {EXTRINSICS_NAME} in "
+                                f"{folder}; missing {missing}")
+    return intri, extri
+
+
+def _open(path: Path):
+    import cv2
+
+    try:
+        storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except cv2.error as error:
+        reason = str(error).strip().splitlines()[-1]
+        raise ValueError(f"{path}: not an OpenCV FileStorage YAML file ({reason})") from None
+    if not storage.isOpened():
+        raise ValueError(f"{path}: OpenCV could not open it as a FileStorage YAML file")
+    return storage
+
+
+def _names(path: Path, storage) -> list[str]:
+    node = storage.getNode("names")
+    if node.empty() or not node.isSeq():
+        raise ValueError(f"{path}: missing key 'names' (a list of camera names); expected EasyMocap's format")
+    names = []
+    for i in range(node.size()):
+        item = node.at(i)
+        names.append(item.string() if item.isString() else str(int(item.real())))
+    return names
+
+
+def _matrix(path: Path, storage, key: str, camera: str, required: bool = True):
+    node = storage.getNode(key)
+    if node.empty():
+        if required:
+            raise ValueError(f"{path}: camera {camera!r}: missing key {key!r}")
+        return None
+    value = node.mat() if node.isMap() else node.real()
+    if value is None:
+        raise ValueError(f"{path}: camera {camera!r}: key {key!r} is not a matrix or number")
+    return value
+
+
+def read_easymocap(path: Path) -> Cameras:
+    intri_path, extri_path = easymocap_pair(path)
+    intri, extri = _open(intri_path), _open(extri_path)
+    names = _names(intri_path, intri)
+    extri_names = _names(extri_path, extri)
+    if sorted(names) != sorted(extri_names):
+        raise ValueError(f"{extri_path}: camera names {extri_names} differ from {intri_path.name}'s {names}; "
+                         f"expected the same cameras in both files")
+    source = f"{intri_path.parent}/{{{INTRINSICS_NAME},{EXTRINSICS_NAME}}}"
+    entries = []
+    for name in names:
+        K = as_array(str(intri_path), name, f"K_{name}", _matrix(intri_path, intri, f"K_{name}", name), (3, 3))
+        width = _matrix(intri_path, intri, f"W_{name}", name, required=False)
+        height = _matrix(intri_path, intri, f"H_{name}", name, required=False)
+        if width is not None and height is not None:
+            size = [float(np.ravel(width)[0]), float(np.ravel(height)[0])]
+        else:
+            size = [round(2 * K[0, 2]), round(2 * K[1, 2])]  # estimate: principal point at the centre
+        rot = _matrix(extri_path, extri, f"Rot_{name}", name, required=False)
+        rvec = _matrix(extri_path, extri, f"R_{name}", name, required=False)
+        if rot is None and rvec is None:
+            raise ValueError(f"{extri_path}: camera {name!r}: missing key 'Rot_{name}' (3×3) or 'R_{name}' "
+                             f"(Rodrigues 3×1)")
+        if rot is not None:
+            R = check_rotation(str(extri_path), name, f"Rot_{name}",
+                               as_array(str(extri_path), name, f"Rot_{name}", rot, (3, 3)))
+            if rvec is not None:
+                R_from_rvec = rodrigues_to_matrix(str(extri_path), name, f"R_{name}", rvec)
+                gap = float(np.max(np.abs(R - R_from_rvec)))
+                if gap > ROTATION_AGREEMENT_TOL:
+                    raise ValueError(f"{extri_path}: camera {name!r}: Rot_{name} and Rodrigues(R_{name}) differ by "
+                                     f"{gap:.3g}; expected the same rotation (tolerance {ROTATION_AGREEMENT_TOL})")
+        else:
+            R = rodrigues_to_matrix(str(extri_path), name, f"R_{name}", rvec)
+        entries.append({"name": name, "image_size": size, "K": K,
+                        "dist": _matrix(intri_path, intri, f"dist_{name}", name),
+                        "R": R, "t": _matrix(extri_path, extri, f"T_{name}", name)})
+    return build_cameras(source, entries)

@@ -1,0 +1,68 @@
+"""OpenPose (BODY_25 + hands + face 70) -> MediaPipe Holistic landmark correspondences.
+
+Sources: OpenPose's output doc (doc/02_output.md: BODY_25, hand and face keypoint orders), MediaPipe's Pose (33),
+Hand (21) and Face Mesh (468 + 10 iris) landmark definitions, and the widely used iBUG-68 -> Face Mesh index list.
+"Left"/"right" are the subject's own in both tools.
+
+Body (MediaPipe Pose index <- OpenPose source):
+
+| MediaPipe pose | name              | OpenPose source            |
+|---------------:|-------------------|----------------------------|
+| 0              | nose              | BODY_25 0 Nose             |
+| 1              | left_eye_inner    | face 42 (left eye inner)   |
+| 2              | left_eye          | BODY_25 16 LEye            |
+| 3              | left_eye_outer    | face 45 (left eye outer)   |
+| 4              | right_eye_inner   | face 39 (right eye inner)  |
+| 5              | right_eye         | BODY_25 15 REye            |
+| 6              | right_eye_outer   | face 36 (right eye outer)  |
+| 7              | left_ear          | BODY_25 18 LEar            |
+| 8              | right_ear         | BODY_25 17 REar            |
+| 9              | mouth_left        | face 54 (left mouth corner)|
+| 10             | mouth_right       | face 48 (right mouth corner)|
+| 11 / 12        | left / right_shoulder | BODY_25 5 / 2          |
+| 13 / 14        | left / right_elbow    | BODY_25 6 / 3          |
+| 15 / 16        | left / right_wrist    | BODY_25 7 / 4          |
+| 17-22          | pinky, index, thumb   | none (confidence 0): no BODY_25 counterpart; the hand arrays carry them |
+| 23 / 24        | left / right_hip      | BODY_25 12 / 9         |
+| 25 / 26        | left / right_knee     | BODY_25 13 / 10        |
+| 27 / 28        | left / right_ankle    | BODY_25 14 / 11        |
+| 29 / 30        | left / right_heel     | BODY_25 21 / 24        |
+| 31 / 32        | left / right_foot_index | BODY_25 19 / 22 (big toe) |
+
+BODY_25 1 Neck, 8 MidHip, 20 LSmallToe, 23 RSmallToe have no MediaPipe counterpart and are dropped.
+
+Hands: OpenPose's 21 hand keypoints use MediaPipe Hand's order (wrist, thumb CMC MCP IP tip, index MCP PIP DIP tip,
+middle, ring, pinky): identity; `hand_left_keypoints_2d` -> `left_hand`.
+
+Face: iBUG-68 points 17-67 (brows, nose, eyes, lips) map to the Face Mesh vertices in `FACE_FROM_IBUG68`;
+OpenPose 68 / 69 (right / left pupil) -> iris centres 468 / 473. The jaw contour 0-16 is dropped (confidence 0):
+those points follow the face's silhouette, which slides over the skin as the head turns, so no fixed mesh vertex
+matches them (SMPL-X's own landmark set leaves the contour out for the same reason). Every other Face Mesh landmark
+gets confidence 0.
+"""
+
+BODY_FROM_BODY25 = {0: 0, 2: 16, 5: 15, 7: 18, 8: 17, 11: 5, 12: 2, 13: 6, 14: 3, 15: 7, 16: 4, 23: 12, 24: 9,
+                    25: 13, 26: 10, 27: 14, 28: 11, 29: 21, 30: 24, 31: 19, 32: 22}
+"""MediaPipe Pose index -> OpenPose BODY_25 index."""
+
+BODY_FROM_FACE70 = {1: 42, 3: 45, 4: 39, 6: 36, 9: 54, 10: 48}
+"""MediaPipe Pose index -> OpenPose face-70 index (eye corners, mouth corners)."""
+
+FACE_FROM_IBUG68 = {
+    # eyebrows: subject's right 17-21, left 22-26
+    17: 71, 18: 63, 19: 105, 20: 66, 21: 107, 22: 336, 23: 296, 24: 334, 25: 293, 26: 301,
+    # nose bridge 27-30, nostrils 31-35
+    27: 168, 28: 197, 29: 5, 30: 4, 31: 75, 32: 97, 33: 2, 34: 326, 35: 305,
+    # right eye 36-41 (outer corner, upper lid, inner corner, lower lid), left eye 42-47
+    36: 33, 37: 160, 38: 158, 39: 133, 40: 153, 41: 144, 42: 362, 43: 385, 44: 387, 45: 263, 46: 373, 47: 380,
+    # outer lips 48-59 from the right corner, inner lips 60-67
+    48: 61, 49: 39, 50: 37, 51: 0, 52: 267, 53: 269, 54: 291, 55: 405, 56: 314, 57: 17, 58: 84, 59: 181,
+    60: 78, 61: 82, 62: 13, 63: 312, 64: 308, 65: 317, 66: 14, 67: 87,
+    # pupils -> iris centres
+    68: 468, 69: 473,
+}
+"""OpenPose face-70 index -> MediaPipe Face Mesh index (the jaw contour 0-16 is left out on purpose)."""
+
+NUM_BODY25 = 25
+NUM_OPENPOSE_HAND = 21
+NUM_OPENPOSE_FACE = 70

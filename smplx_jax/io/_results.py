@@ -1,0 +1,154 @@
+"""Result files: `fit.npz` (per-frame parameters and joints), meshes (OBJ/PLY), AMASS-style `.npz`.
+
+`fit.npz` keys: every `BodyParams` field with a leading F axis (`betas (B,)` shared), `joints (F, 127, 3)` world
+metres, `reprojection_error_px (F, C)` (NaN where a view saw nothing), `camera_names (C,)`, `fps ()`,
+`model_name ()`, `model_sha256 ()`, `format ()` = "smplx-jax fit 1", and any extra arrays as `extra/<name>`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from smplx_jax.io._atomic import atomic_write
+from smplx_jax.io._npz import read_npz
+
+FIT_FORMAT = "smplx-jax fit 1"
+NUM_JOINTS_OUT = 127  # 55 kinematic + 21 vertex joints + 51 face landmarks
+NUM_BODY_JOINTS = 21
+NUM_HAND_JOINTS = 15
+PER_FRAME_SHAPES = {  # trailing shape per frame; None: one trailing axis of any size (expression, PCA hands)
+    "expression": None, "global_orient": (3,), "transl": (3,), "body_pose": (NUM_BODY_JOINTS, 3),
+    "jaw_pose": (3,), "leye_pose": (3,), "reye_pose": (3,), "left_hand_pose": (NUM_HAND_JOINTS, 3),
+    "right_hand_pose": (NUM_HAND_JOINTS, 3),
+}
+PCA_ALLOWED = ("left_hand_pose", "right_hand_pose")  # these may also be (F, P) PCA coefficients
+PARAM_NAMES = ("betas", *PER_FRAME_SHAPES)
+EXTRA_PREFIX = "extra/"
+GENDERS = ("neutral", "male", "female")
+
+
+def check_params(params: dict, source: str = "params") -> tuple[dict[str, np.ndarray], int]:
+    """Validated float arrays of the BodyParams fields (leading F, `betas (B,)`) and the frame count F."""
+    missing = [name for name in PARAM_NAMES if name not in params]
+    unknown = sorted(set(params) - set(PARAM_NAMES))
+    if missing or unknown:
+        raise ValueError(f"{source}: missing fields {missing}, unknown fields {unknown}; expected exactly "
+                         f"{list(PARAM_NAMES)}")
+    arrays = {name: np.asarray(params[name]) for name in PARAM_NAMES}
+    if arrays["betas"].ndim != 1:
+        raise ValueError(f"{source}: betas: shape {arrays['betas'].shape} found, expected (B,) shared by all frames")
+    num_frames = arrays["global_orient"].shape[0] if arrays["global_orient"].ndim else 0
+    for name, trailing in PER_FRAME_SHAPES.items():
+        shape = arrays[name].shape
+        ok = len(shape) >= 1 and shape[0] == num_frames
+        ok = ok and (len(shape) == 2 if trailing is None else shape[1:] == trailing
+                     or (name in PCA_ALLOWED and len(shape) == 2))
+        if not ok:
+            expected = (f"({num_frames}, E)" if trailing is None else
+                        f"({num_frames}, {', '.join(map(str, trailing))})"
+                        + (f" or ({num_frames}, P) PCA" if name in PCA_ALLOWED else ""))
+            raise ValueError(f"{source}: {name}: shape {shape} found, expected {expected} (F = {num_frames} "
+                             f"frames from global_orient)")
+    for name, array in arrays.items():
+        if not np.issubdtype(array.dtype, np.floating) or not np.all(np.isfinite(array)):
+            raise ValueError(f"{source}: {name}: expected finite floating-point values (dtype {array.dtype})")
+    return arrays, num_frames
+
+
+def save_fit(path, *, params: dict, joints, reprojection_error_px, camera_names, fps: float, model_name: str,
+             model_sha256: str, extra: dict | None = None) -> None:
+    """Write a fit result `.npz` (atomically); ValueError naming the field on a shape mismatch."""
+    arrays, num_frames = check_params(params)
+    joints = np.asarray(joints)
+    if joints.shape != (num_frames, NUM_JOINTS_OUT, 3):
+        raise ValueError(f"joints: shape {joints.shape} found, expected ({num_frames}, {NUM_JOINTS_OUT}, 3)")
+    names = [str(n) for n in camera_names]
+    error = np.asarray(reprojection_error_px, dtype=np.float64)
+    if error.shape != (num_frames, len(names)):
+        raise ValueError(f"reprojection_error_px: shape {error.shape} found, expected ({num_frames}, {len(names)}) "
+                         f"for cameras {names}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps: {fps} found, expected a positive frame rate")
+    extra = {f"{EXTRA_PREFIX}{key}": np.asarray(value) for key, value in (extra or {}).items()}
+    with atomic_write(path) as temp:
+        with open(temp, "wb") as handle:
+            np.savez_compressed(handle, **arrays, joints=joints, reprojection_error_px=error,
+                                camera_names=np.array(names, dtype=str), fps=np.float64(fps),
+                                model_name=np.array(str(model_name)), model_sha256=np.array(str(model_sha256)),
+                                format=np.array(FIT_FORMAT), **extra)
+
+
+def load_fit(path) -> dict:
+    """Read a `fit.npz`: `{"params": {...}, "joints", "reprojection_error_px", "camera_names" (tuple), "fps",
+    "model_name", "model_sha256", "extra": {...}}`."""
+    data = read_npz(path)
+    required = (*PARAM_NAMES, "joints", "reprojection_error_px", "camera_names", "fps", "model_name", "model_sha256")
+    missing = [key for key in required if key not in data]
+    if missing:
+        raise ValueError(f"{path}: missing keys {missing}; expected a smplx-jax fit file with {list(required)}")
+    params, _ = check_params({name: data[name] for name in PARAM_NAMES}, source=str(path))
+    return {"params": params, "joints": data["joints"], "reprojection_error_px": data["reprojection_error_px"],
+            "camera_names": tuple(str(n) for n in data["camera_names"]), "fps": float(data["fps"]),
+            "model_name": str(data["model_name"]), "model_sha256": str(data["model_sha256"]),
+            "extra": {key[len(EXTRA_PREFIX):]: value for key, value in data.items() if key.startswith(EXTRA_PREFIX)}}
+
+
+def full_pose(params: dict, *, hand_mean_left=None, hand_mean_right=None) -> np.ndarray:
+    """`(F, 55, 3)` axis-angle per kinematic joint: global_orient, body 21, jaw, leye, reye, left hand 15, right 15.
+
+    Hand poses must be full axis-angle `(F, 15, 3)` (not PCA). When the model was loaded with
+    `flat_hand_mean=False` the pose parameters are offsets from the mean hand: pass the model's
+    `hand_mean_left/right (45,)` to get absolute rotations (what AMASS, Blender and glTF expect).
+    """
+    arrays, num_frames = check_params(params)
+    hands = []
+    for side, mean in (("left", hand_mean_left), ("right", hand_mean_right)):
+        hand = arrays[f"{side}_hand_pose"]
+        if hand.shape[1:] != (NUM_HAND_JOINTS, 3):
+            raise ValueError(f"params: {side}_hand_pose: shape {hand.shape} found, expected ({num_frames}, "
+                             f"{NUM_HAND_JOINTS}, 3) axis-angle; convert PCA hand poses to axis-angle first")
+        if mean is not None:
+            hand = hand + np.asarray(mean, dtype=hand.dtype).reshape(1, NUM_HAND_JOINTS, 3)
+        hands.append(hand)
+    single = [arrays[name][:, None] for name in ("jaw_pose", "leye_pose", "reye_pose")]
+    return np.concatenate([arrays["global_orient"][:, None], arrays["body_pose"], *single, *hands], axis=1)
+
+
+def save_amass(path, *, params: dict, gender: str, fps: float, hand_mean_left=None, hand_mean_right=None) -> None:
+    """Write an AMASS-style SMPL-X `.npz` (atomically) for the SMPL-X Blender add-on and AMASS tools.
+
+    Keys: `poses (F, 165)` = global_orient, body 21×3, jaw, leye, reye, left hand 15×3, right hand 15×3 (absolute
+    rotations, see `full_pose`), `trans (F, 3)`, `betas (B,)`, `expression (F, E)`, `gender`,
+    `mocap_framerate` and `mocap_frame_rate` (both spellings are in use), `surface_model_type` = "smplx".
+    """
+    if gender not in GENDERS:
+        raise ValueError(f"gender: {gender!r} found, expected one of {list(GENDERS)}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps: {fps} found, expected a positive frame rate")
+    poses = full_pose(params, hand_mean_left=hand_mean_left, hand_mean_right=hand_mean_right)
+    arrays, num_frames = check_params(params)
+    with atomic_write(path) as temp:
+        with open(temp, "wb") as handle:
+            np.savez(handle, poses=poses.reshape(num_frames, -1), trans=arrays["transl"], betas=arrays["betas"],
+                     expression=arrays["expression"], gender=np.array(gender), mocap_framerate=np.float64(fps),
+                     mocap_frame_rate=np.float64(fps), surface_model_type=np.array("smplx"))
+
+
+def save_mesh(path, vertices, faces) -> None:
+    """Write one mesh as `.obj` or `.ply` (by suffix, via trimesh, atomically). `vertices (V, 3)`, `faces (Fc, 3)`."""
+    import trimesh
+
+    path = Path(path)
+    suffix = path.suffix.lower().lstrip(".")
+    if suffix not in ("obj", "ply"):
+        raise ValueError(f"{path}: suffix {path.suffix!r} found, expected .obj or .ply")
+    vertices, faces = np.asarray(vertices, dtype=np.float64), np.asarray(faces)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or not np.all(np.isfinite(vertices)):
+        raise ValueError(f"{path}: vertices: shape {vertices.shape} found, expected finite (V, 3)")
+    if faces.ndim != 2 or faces.shape[1] != 3 or faces.min(initial=0) < 0 or faces.max(initial=0) >= len(vertices):
+        raise ValueError(f"{path}: faces: shape {faces.shape} found, expected (Fc, 3) indices below {len(vertices)}")
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+    with atomic_write(path) as temp:
+        mesh.export(temp, file_type=suffix)
