@@ -7,6 +7,7 @@ Index letters in einsums: v vertices, c xyz, k blend-shape components, j joints,
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
@@ -48,8 +49,8 @@ def full_pose(model: SMPLXModel, params: BodyParams) -> Float[Array, "*b 55 3"]:
     batch = params.global_orient.shape[:-1]
     left = jnp.einsum("...i,ij->...j", params.left_hand_pose.reshape(*batch, -1), model.hand_components_left)
     right = jnp.einsum("...i,ij->...j", params.right_hand_pose.reshape(*batch, -1), model.hand_components_right)
-    left = left + model.hand_mean_left
-    right = right + model.hand_mean_right
+    left = left + jnp.broadcast_to(model.hand_mean_left, left.shape)
+    right = right + jnp.broadcast_to(model.hand_mean_right, right.shape)
     return jnp.concatenate(
         [
             params.global_orient[..., None, :],
@@ -66,8 +67,9 @@ def full_pose(model: SMPLXModel, params: BodyParams) -> Float[Array, "*b 55 3"]:
 
 def pose_features(rotations: Float[Array, "*b 55 3 3"]) -> Float[Array, "*b 486"]:
     """Pose-corrective blend shape drivers: (R_j - I) of joints 1..54, flattened row-major."""
-    eye = jnp.eye(3, dtype=rotations.dtype)
-    return (rotations[..., 1:, :, :] - eye).reshape(*rotations.shape[:-3], _tables.NUM_POSE_BASIS)
+    relative = rotations[..., 1:, :, :]
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=rotations.dtype), relative.shape)
+    return (relative - eye).reshape(*rotations.shape[:-3], _tables.NUM_POSE_BASIS)
 
 
 def _levels(parents: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -90,20 +92,24 @@ def rigid_transforms(
     Returns the posed joints, and each joint's skinning transform x -> A_R x + A_t that maps rest-pose points to
     posed points (the rest joint removed, as in the reference package's ``A``).
     """
-    parent_index = np.array(parents)
-    offsets = rest_joints - jnp.where(
-        (parent_index >= 0)[:, None], rest_joints[..., np.maximum(parent_index, 0), :], 0.0
+    num_joints = len(parents)
+    parent_index = np.array(parents[1:])  # the root (joint 0, validated at load) has no parent
+    offsets = jnp.concatenate(
+        [rest_joints[..., :1, :], rest_joints[..., 1:, :] - rest_joints[..., parent_index, :]], axis=-2
     )
-    global_r = rotations
-    global_t = offsets
+    global_r: list = [None] * num_joints
+    global_t: list = [None] * num_joints
+    global_r[0], global_t[0] = rotations[..., 0, :, :], offsets[..., 0, :]
     for joints, joint_parents in _levels(parents):
-        parent_r = global_r[..., joint_parents, :, :]
-        parent_t = global_t[..., joint_parents, :]
+        parent_r = jnp.stack([global_r[p] for p in joint_parents], axis=-3)
+        parent_t = jnp.stack([global_t[p] for p in joint_parents], axis=-2)
         # G_j = G_parent @ [R_j | offset_j]
         new_r = parent_r @ rotations[..., joints, :, :]
         new_t = jnp.einsum("...jab,...jb->...ja", parent_r, offsets[..., joints, :]) + parent_t
-        global_r = global_r.at[..., joints, :, :].set(new_r)
-        global_t = global_t.at[..., joints, :].set(new_t)
+        for i, j in enumerate(joints):
+            global_r[j], global_t[j] = new_r[..., i, :, :], new_t[..., i, :]
+    global_r = jnp.stack(global_r, axis=-3)
+    global_t = jnp.stack(global_t, axis=-2)
     skin_t = global_t - jnp.einsum("...jab,...jb->...ja", global_r, rest_joints)
     return global_t, global_r, skin_t
 
@@ -156,14 +162,15 @@ def forward(model: SMPLXModel, params: BodyParams) -> BodyOutput:
     _check_params(model, params)
     coefficients = jnp.concatenate([params.betas, params.expression], axis=-1)
     directions = jnp.concatenate([model.shapedirs, model.exprdirs], axis=-1)
-    v_shaped = model.v_template + blend_shapes(coefficients, directions)
+    offsets = blend_shapes(coefficients, directions)
+    v_shaped = jnp.broadcast_to(model.v_template, offsets.shape) + offsets
     rest_joints = jnp.einsum("jv,...vc->...jc", model.J_regressor, v_shaped)
     rotations = rodrigues(full_pose(model, params))
     v_posed = v_shaped + jnp.einsum("...p,vcp->...vc", pose_features(rotations), model.posedirs)
     joints, skin_r, skin_t = rigid_transforms(rotations, rest_joints, model.parents)
     vertices = skin(model.weights, skin_r, skin_t, v_posed)
     extra = vertices[..., np.asarray(model.extra_vertex_ids), :]
-    landmarks = _landmarks(vertices, model.lmk_vertex_ids, model.lmk_bary_coords)
+    landmarks = _landmarks(vertices, np.asarray(model.lmk_vertex_ids), model.lmk_bary_coords)
     transl = params.transl[..., None, :]
     all_joints = jnp.concatenate([joints, extra, landmarks], axis=-2) + transl
     transforms = jnp.concatenate([skin_r, skin_t[..., None]], axis=-1)
@@ -184,8 +191,11 @@ class PointModel(eqx.Module):
     joint_dirs: Float[Array, "55 3 K"]
     v_template: Float[Array, "N 3"]
     dirs: Float[Array, "N 3 K"]
-    posedirs: Float[Array, "N 3 486"]
-    weights: Float[Array, "N 55"]
+    posedirs: Float[Array, "N 3 486"] | None
+    """Pose correctives of the chosen vertices, or None when they are all zero (the open model)."""
+    weight_joints: Int[Array, "N W"]
+    """The joints with non-zero skinning weight for each chosen vertex (padded), W = the largest such count."""
+    weight_values: Float[Array, "N W"]
     hand_components_left: Float[Array, "P 45"]
     hand_components_right: Float[Array, "P 45"]
     hand_mean_left: Float[Array, "45"]
@@ -210,13 +220,27 @@ def select_points(model: SMPLXModel, vertex_ids: tuple[int, ...] | np.ndarray = 
     rows_lmk = inverse[extra.size : extra.size + lmk_ids.size].reshape(lmk_ids.shape)
     rows_points = inverse[extra.size + lmk_ids.size :]
     directions = jnp.concatenate([model.shapedirs, model.exprdirs], axis=-1)
+    weights = model.weights[needed]
+    posedirs = model.posedirs[needed]
+    if isinstance(weights, jax.core.Tracer):  # traced model: keep everything dense
+        weight_joints = jnp.broadcast_to(jnp.arange(weights.shape[1]), weights.shape)
+        weight_values = weights
+    else:
+        dense = np.asarray(weights)
+        width = max(int((dense != 0).sum(1).max()), 1)
+        order = np.argsort(-np.abs(dense), axis=1)[:, :width]
+        weight_joints = jnp.asarray(order, jnp.int32)
+        weight_values = jnp.asarray(np.take_along_axis(dense, order, axis=1), weights.dtype)
+        if not np.any(np.asarray(posedirs)):
+            posedirs = None
     return PointModel(
         joint_template=model.J_regressor @ model.v_template,
         joint_dirs=jnp.einsum("jv,vck->jck", model.J_regressor, directions),
         v_template=model.v_template[needed],
         dirs=directions[needed],
-        posedirs=model.posedirs[needed],
-        weights=model.weights[needed],
+        posedirs=posedirs,
+        weight_joints=weight_joints,
+        weight_values=weight_values,
         hand_components_left=model.hand_components_left,
         hand_components_right=model.hand_components_right,
         hand_mean_left=model.hand_mean_left,
@@ -233,12 +257,19 @@ def select_points(model: SMPLXModel, vertex_ids: tuple[int, ...] | np.ndarray = 
 def pose_points(points_model: PointModel, params: BodyParams) -> KeypointOutput:
     """Keypoints-only forward pass: 127 joints and the chosen vertices, skinning only those vertices."""
     coefficients = jnp.concatenate([params.betas, params.expression], axis=-1)
-    rest_joints = points_model.joint_template + jnp.einsum("...k,jck->...jc", coefficients, points_model.joint_dirs)
-    v_shaped = points_model.v_template + blend_shapes(coefficients, points_model.dirs)
+    joint_offsets = jnp.einsum("...k,jck->...jc", coefficients, points_model.joint_dirs)
+    rest_joints = jnp.broadcast_to(points_model.joint_template, joint_offsets.shape) + joint_offsets
+    offsets = blend_shapes(coefficients, points_model.dirs)
+    v_shaped = jnp.broadcast_to(points_model.v_template, offsets.shape) + offsets
     rotations = rodrigues(full_pose(points_model, params))
-    v_posed = v_shaped + jnp.einsum("...p,vcp->...vc", pose_features(rotations), points_model.posedirs)
+    v_posed = v_shaped
+    if points_model.posedirs is not None:
+        v_posed = v_posed + jnp.einsum("...p,vcp->...vc", pose_features(rotations), points_model.posedirs)
     joints, skin_r, skin_t = rigid_transforms(rotations, rest_joints, points_model.parents)
-    vertices = skin(points_model.weights, skin_r, skin_t, v_posed)
+    # sparse skinning: only the joints that weigh on each chosen vertex (index w)
+    blended_r = jnp.einsum("vw,...vwab->...vab", points_model.weight_values, skin_r[..., points_model.weight_joints, :, :])
+    blended_t = jnp.einsum("vw,...vwa->...va", points_model.weight_values, skin_t[..., points_model.weight_joints, :])
+    vertices = jnp.einsum("...vab,...vb->...va", blended_r, v_posed) + blended_t
     extra = vertices[..., points_model.extra_rows, :]
     landmarks = _landmarks(vertices, points_model.lmk_rows, points_model.lmk_bary_coords)
     transl = params.transl[..., None, :]

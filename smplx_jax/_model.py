@@ -49,10 +49,10 @@ class SMPLXModel(eqx.Module):
     hand_mean_left: Float[Array, "45"]
     """Mean left-hand pose added to the hand pose (zeros with ``flat_hand_mean``)."""
     hand_mean_right: Float[Array, "45"]
-    lmk_vertex_ids: Int[Array, "51 3"]
-    """Vertices of the triangles carrying the 51 face landmarks."""
     lmk_bary_coords: Float[Array, "51 3"]
-    """Barycentric coordinates of the landmarks in those triangles."""
+    """Barycentric coordinates of the 51 face landmarks in their triangles."""
+    lmk_vertex_ids: tuple[tuple[int, int, int], ...] = eqx.field(static=True)
+    """Vertices of the triangles carrying the 51 face landmarks (static: index tables are structure)."""
     parents: tuple[int, ...] = eqx.field(static=True)
     extra_vertex_ids: tuple[int, ...] = eqx.field(static=True)
     use_pca: bool = eqx.field(static=True)
@@ -87,7 +87,7 @@ def _read_npz(path: Path) -> dict[str, object]:
     try:
         with np.load(path, allow_pickle=True) as archive:
             return {key: archive[key] for key in archive.files}
-    except (OSError, ValueError) as error:
+    except (OSError, ValueError, EOFError, pickle.UnpicklingError) as error:
         raise ValueError(f"{path}: not a readable .npz archive ({error})") from None
 
 
@@ -317,8 +317,8 @@ def load_model(
         hand_components_right=as_float(comps_r),
         hand_mean_left=as_float(mean_l),
         hand_mean_right=as_float(mean_r),
-        lmk_vertex_ids=jnp.asarray(faces[lmk_faces_idx], dtype=jnp.int32),
         lmk_bary_coords=as_float(lmk_bary),
+        lmk_vertex_ids=tuple(tuple(int(v) for v in row) for row in faces[lmk_faces_idx]),
         parents=parents,
         extra_vertex_ids=tuple(int(i) for i in extra),
         use_pca=bool(use_pca),

@@ -36,7 +36,7 @@ def rodrigues(axis_angle: Float[Array, "*batch 3"]) -> Float[Array, "*batch 3 3"
     a = jnp.where(small, 1.0 - theta_sq / 6.0, jnp.sin(theta) / theta)
     b = jnp.where(small, 0.5 - theta_sq / 24.0, (1.0 - jnp.cos(theta)) / safe_sq)
     k = skew(axis_angle)
-    eye = jnp.eye(3, dtype=axis_angle.dtype)
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=axis_angle.dtype), k.shape)
     return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
 
 
