@@ -1,0 +1,282 @@
+"""Detection over synchronized videos: one worker process per view, resumable, written once complete.
+
+Each view runs in its own process (spawned, so no JAX state is forked), with two Holistic graphs: a tracking one for
+consecutive frames and a single-image one for choosing and re-finding the main subject (`_subject`). Results go to
+resume chunks (`_resume`) as they are made; the keypoint file is assembled and written atomically at the end, and the
+resume folder is then removed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+import os
+import queue as queue_module
+import shutil
+import time
+import traceback
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from . import _resume, _video
+from ._subject import Landmarks, SubjectTracker
+
+CHUNK_FRAMES = 25
+"""Frames per resume chunk: an interrupted run loses at most this many frames per view."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectSettings:
+    """MediaPipe Holistic settings (a change restarts cached views)."""
+
+    model_complexity: int = 1
+    """0 lite, 1 full, 2 heavy pose model; the wheel ships only 1 (0 and 2 are downloads)."""
+    min_detection_confidence: float = 0.5
+    """Holistic's person-detector threshold, in [0, 1]."""
+    min_tracking_confidence: float = 0.5
+    """Holistic's landmark-tracking threshold, in [0, 1]; below it the person detector runs again."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectSummary:
+    """What a detection run did."""
+
+    keypoints: object
+    """The `smplx_jax.io.Keypoints` written."""
+    frames_detected: int
+    """Images detected in this run (not taken from resume files)."""
+    seconds: float
+    """Wall time of the detection part."""
+
+    @property
+    def images_per_second(self) -> float:
+        return self.frames_detected / self.seconds if self.seconds > 0 else 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class _ViewJob:
+    video: _video.VideoInfo
+    folder: Path
+    start: int
+    stop: int
+    rotation: int
+    settings: DetectSettings
+    chunk_frames: int
+
+
+_progress_queue = None  # set in worker processes: where to report frames done
+
+
+def to_original_pixels(part: np.ndarray, detector_size: tuple[int, int], size: tuple[int, int],
+                       rotation: int) -> np.ndarray:
+    """(K, 3) continuous pixels of the rotated detector image -> pixels of the original video; zeros where missing."""
+    out = np.zeros_like(part)
+    uv = part[:, :2] / np.asarray(detector_size, dtype=np.float64)
+    out[:, :2] = _video.normalized_to_pixels(uv, size, rotation)
+    out[:, 2] = part[:, 2]
+    out[part[:, 2] <= 0] = 0.0
+    return out
+
+
+def _empty_chunk(count: int) -> dict[str, np.ndarray]:
+    sizes = {"body": 33, "left_hand": 21, "right_hand": 21, "face": 478}
+    return {part: np.zeros((count, sizes[part], 3)) for part in _resume.PARTS}
+
+
+def _detect_view(job: _ViewJob) -> int:
+    """Worker: detect frames of one view from its resume point to `stop`; returns the number of frames detected."""
+    from ._holistic import HolisticDetector
+
+    first, state = _resume.resume_point(job.folder, job.start, job.stop)
+    if first >= job.stop:
+        return 0
+    tracker = SubjectTracker() if state is None else SubjectTracker.from_state(state)
+    options = dict(model_complexity=job.settings.model_complexity,
+                   min_detection_confidence=job.settings.min_detection_confidence,
+                   min_tracking_confidence=job.settings.min_tracking_confidence)
+    tracking = HolisticDetector(tracking=True, **options)
+    single = HolisticDetector(tracking=False, **options)
+    try:
+        chunk_first, chunk = first, _empty_chunk(min(job.chunk_frames, job.stop - first))
+        for index, frame in enumerate(_video.read_frames(job.video, first, job.stop), start=first):
+            image = _video.rotate_image(frame, job.rotation)
+            person: Landmarks | None = tracker.step(image, tracking, single)
+            row = index - chunk_first
+            if person is not None:
+                detector_size = (image.shape[1], image.shape[0])
+                for part in _resume.PARTS:
+                    chunk[part][row] = to_original_pixels(getattr(person, part), detector_size, job.video.size,
+                                                          job.rotation)
+            if row + 1 == len(chunk["body"]):
+                _resume.save_chunk(job.folder, chunk_first, chunk, tracker.state())
+                chunk_first = index + 1
+                chunk = _empty_chunk(min(job.chunk_frames, job.stop - chunk_first))
+            if _progress_queue is not None:
+                _progress_queue.put(1)
+    finally:
+        tracking.close()
+        single.close()
+    return job.stop - first
+
+
+def _check_views(videos: Sequence[_video.VideoInfo]) -> None:
+    names = [video.name for video in videos]
+    if len(set(names)) != len(names):
+        raise ValueError(f"videos {names}: camera names (file names without suffix) must be distinct")
+    rates = {video.name: video.fps for video in videos}
+    if max(rates.values()) - min(rates.values()) > 1e-3 * max(rates.values()):
+        raise ValueError(f"videos have different frame rates {rates}; expected synchronized videos of one rate")
+
+
+def detect_videos(
+    videos: Sequence[str | Path],
+    out: str | Path,
+    *,
+    frames: tuple[int | None, int | None] = (None, None),
+    rotations: Sequence[int] | None = None,
+    settings: DetectSettings = DetectSettings(),
+    workers: int | None = None,
+    show_progress: bool = True,
+    chunk_frames: int = CHUNK_FRAMES,
+) -> DetectSummary:
+    """Run MediaPipe Holistic on frames `frames` of every video and write the keypoint file `out` (.npz).
+
+    Args:
+        videos: synchronized video files, one per camera (camera name = file name without suffix).
+        out: keypoint file to write; `<out>.partial/` holds resume state until it is written.
+        frames: (start, stop) frame range, either None; all views must have equal length if both are None.
+        rotations: per-view clockwise rotation in degrees (0, 90, 180, 270) applied before detection; landmarks
+            are returned in pixels of the original video.
+        settings: MediaPipe settings.
+        workers: processes (views in parallel); default min(views, CPU cores).
+        show_progress: draw a progress line on stderr.
+        chunk_frames: frames per resume chunk.
+
+    Returns:
+        A `DetectSummary`; the keypoints are (C, F, K, 3) x, y pixels and confidence, missing = 0.
+    """
+    from smplx_jax.io import Keypoints, save_keypoints
+    from ._holistic import check_holistic
+    from ._progress import Progress
+
+    out = Path(out)
+    if not videos:
+        raise ValueError("no videos given; expected one video file per camera")
+    if out.suffix != ".npz":
+        raise ValueError(f"--out {str(out)!r}: expected a .npz keypoint file")
+    infos = [_video.probe_video(path) for path in videos]
+    _check_views(infos)
+    start, stop = _video.resolve_frame_range(infos, frames)
+    rotations = (0,) * len(infos) if rotations is None else tuple(rotations)
+    if len(rotations) != len(infos) or any(rotation not in _video.ROTATIONS for rotation in rotations):
+        raise ValueError(f"rotations {rotations}: expected one of {_video.ROTATIONS} per video ({len(infos)})")
+    if not 0.0 <= settings.min_detection_confidence <= 1.0 or not 0.0 <= settings.min_tracking_confidence <= 1.0:
+        raise ValueError(f"confidence thresholds {settings}: expected values in [0, 1]")
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers {workers}: expected at least 1")
+    check_holistic(settings.model_complexity)
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"--out {str(out)!r}: folder {str(out.parent)!r} does not exist")
+
+    jobs = []
+    for index, (info, rotation) in enumerate(zip(infos, rotations)):
+        folder = _resume.view_dir(out, index, info.name)
+        meta = _resume.view_meta(info.path, start=start, rotation=rotation, settings=dataclasses.asdict(settings))
+        _resume.prepare_view(folder, meta)
+        jobs.append(_ViewJob(info, folder, start, stop, rotation, settings, chunk_frames))
+    already = sum(_resume.resume_point(job.folder, start, stop)[0] - start for job in jobs)
+    todo = [job for job in jobs if _resume.resume_point(job.folder, start, stop)[0] < stop]
+
+    total = len(infos) * (stop - start)
+    progress = Progress(total, "detect", done=already) if show_progress else None
+    began, detected = time.perf_counter(), 0
+    if todo:
+        detected = _run_jobs(todo, workers, progress, _resume.partial_dir(out) / "mediapipe.log")
+    seconds = time.perf_counter() - began
+    if progress is not None:
+        progress.close()
+
+    views = [_resume.load_view(job.folder, start, stop) for job in jobs]
+    keypoints = Keypoints(
+        camera_names=tuple(info.name for info in infos),
+        fps=float(infos[0].fps),
+        image_size=np.array([info.size for info in infos], dtype=np.int64),
+        **{part: np.stack([view[part] for view in views]).astype(np.float32) for part in _resume.PARTS},
+    )
+    save_keypoints(keypoints, out)
+    shutil.rmtree(_resume.partial_dir(out), ignore_errors=True)
+    return DetectSummary(keypoints=keypoints, frames_detected=detected, seconds=seconds)
+
+
+def _worker_main(index: int, job: _ViewJob, messages, log_path: str) -> None:
+    """Worker process: run one view, reporting ("frames", i, n), then ("done", i, n) or ("error", i, details)."""
+    global _progress_queue
+    _progress_queue = _ViewMessages(messages, index)
+    os.environ.setdefault("GLOG_minloglevel", "2")  # MediaPipe's C++ logging goes to the resume folder's log
+    log = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+    os.dup2(log, 2)
+    os.close(log)
+    try:
+        messages.put(("done", index, _detect_view(job)))
+    except BaseException as error:  # reported to the parent, which re-raises it
+        messages.put(("error", index, (type(error).__name__, str(error), traceback.format_exc())))
+        raise SystemExit(1) from None
+
+
+class _ViewMessages:
+    def __init__(self, messages, index: int):
+        self._messages, self._index = messages, index
+
+    def put(self, count: int) -> None:
+        self._messages.put(("frames", self._index, count))
+
+
+_USER_ERRORS = {"ValueError": ValueError, "FileNotFoundError": FileNotFoundError}
+
+
+def _run_jobs(jobs: list[_ViewJob], workers: int | None, progress, log_path: Path) -> int:
+    """Run view jobs in spawned processes, at most `workers` at once, feeding the progress line.
+
+    Returns the frames detected. A worker's user error is raised again here with its type; on any error or Ctrl-C the
+    other workers are stopped at once (their finished chunks stay for the next run).
+    """
+    workers = min(len(jobs), os.cpu_count() or 1) if workers is None else workers
+    context = multiprocessing.get_context("spawn")  # no fork: the parent may hold JAX threads
+    messages = context.Queue()
+    waiting, running, detected = list(enumerate(jobs)), {}, 0
+    try:
+        while waiting or running:
+            while waiting and len(running) < workers:
+                index, job = waiting.pop(0)
+                process = context.Process(target=_worker_main, args=(index, job, messages, str(log_path)),
+                                          daemon=True)
+                process.start()
+                running[index] = process
+            try:
+                kind, index, value = messages.get(timeout=1.0)
+            except queue_module.Empty:
+                dead = [index for index, process in running.items() if not process.is_alive()]
+                if dead:
+                    name = jobs[dead[0]].video.name
+                    raise RuntimeError(f"detection of view {name!r} stopped (exit code "
+                                       f"{running[dead[0]].exitcode}) without a report; see {log_path}")
+                continue
+            if kind == "frames":
+                if progress is not None:
+                    progress.update(value)
+            elif kind == "done":
+                detected += value
+                running.pop(index).join()
+            else:
+                name, message, details = value
+                raise _USER_ERRORS.get(name, RuntimeError)(
+                    message if name in _USER_ERRORS else f"detection of view {jobs[index].video.name!r} failed: "
+                    f"{name}: {message}\n{details}")
+        return detected
+    finally:
+        for process in running.values():
+            process.terminate()
+        for process in running.values():
+            process.join()

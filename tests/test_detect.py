@@ -1,0 +1,302 @@
+"""Detection: frame ranges, rotations, main-subject tracking (with a stand-in detector), and MediaPipe Holistic on
+a few frames of the shared real sequence (skipped only when MediaPipe is not installed), with resume."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from smplx_jax.cli import main
+from smplx_jax.detect import _holistic, _resume, _subject, _video
+from smplx_jax.detect._detect import to_original_pixels
+
+ROOT = Path(__file__).resolve().parents[1]
+SEQUENCE = ROOT.parent / "shared" / "data" / "pose2sim_demo" / "videos"
+VIDEOS = [SEQUENCE / f"cam0{index}.mp4" for index in (1, 2, 3, 4)]
+HAVE_MEDIAPIPE = importlib.util.find_spec("mediapipe") is not None
+needs_mediapipe = pytest.mark.skipif(
+    not HAVE_MEDIAPIPE, reason=f"MediaPipe is not installed (the [detect] extra: {_holistic.INSTALL_HINT})"
+)
+needs_sequence = pytest.mark.skipif(not all(path.is_file() for path in VIDEOS), reason=f"no videos in {SEQUENCE}")
+DETECT_FRAMES = 3
+PIXEL_TOLERANCE = 1e-6
+WRIST_TO_ELBOW_MAX = 0.8
+"""Forearm length at most this fraction of the shoulder-to-hip length (people: about 0.45-0.55)."""
+HAND_TO_WRIST_MAX = 0.35
+"""A detected hand's wrist within this fraction of the torso length of the body's wrist of the same side."""
+
+
+def write_video(path: Path, num_frames: int, size=(64, 48)) -> Path:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, size)
+    for index in range(num_frames):
+        writer.write(np.full((size[1], size[0], 3), 10 * index, dtype=np.uint8))
+    writer.release()
+    return path
+
+
+# --- frame ranges and rotations (no MediaPipe needed) ---------------------------------------------------------------
+
+@pytest.mark.parametrize("text, message", [
+    ("5:2", "STOP must be greater"), ("a:b", "whole numbers"), ("3", "START:STOP"), ("-1:4", "non-negative"),
+])
+def test_bad_frames_is_an_error(tmp_path, capsys, text, message):
+    video = write_video(tmp_path / "a.avi", 5)
+    assert main(["detect", str(video), "--out", str(tmp_path / "k.npz"), f"--frames={text}"]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_unequal_lengths_is_an_error_unless_frames_given(tmp_path, capsys):
+    videos = [str(write_video(tmp_path / "a.avi", 5)), str(write_video(tmp_path / "b.avi", 7))]
+    assert main(["detect", *videos, "--out", str(tmp_path / "k.npz")]) == 2
+    error = capsys.readouterr().err
+    assert "different frame counts (a: 5, b: 7)" in error and "--frames" in error
+    assert main(["detect", *videos, "--out", str(tmp_path / "k.npz"), "--frames", "0:6"]) == 2
+    assert "'a' has only 5 frames" in capsys.readouterr().err
+    infos = [_video.probe_video(path) for path in videos]
+    assert _video.resolve_frame_range(infos, (1, None)) == (1, 5)
+
+
+def test_missing_video_and_bad_rotation_are_errors(tmp_path, capsys):
+    assert main(["detect", str(tmp_path / "none.mp4"), "--out", str(tmp_path / "k.npz")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="2 values for 3 videos"):
+        _video.parse_rotations("90,0", 3)
+    with pytest.raises(ValueError, match="not a multiple of 90"):
+        _video.parse_rotations("45", 1)
+    assert _video.parse_rotations("90", 2) == (90, 90)
+    assert _video.parse_rotations("-90,0", 2) == (270, 0)
+
+
+def test_read_frames_follows_the_index(tmp_path):
+    video = _video.probe_video(write_video(tmp_path / "a.avi", 6))
+    means = [frame.mean() for frame in _video.read_frames(video, 2, 5)]
+    np.testing.assert_allclose(means, [20, 30, 40], atol=3)  # frame i is filled with 10 i
+
+
+@pytest.mark.parametrize("degrees", [0, 90, 180, 270])
+def test_rotation_is_undone(degrees):
+    """A marked pixel, found in the image OpenCV rotated, maps back to where it was in the original."""
+    width, height = 40, 30
+    original = np.zeros((height, width, 3), dtype=np.uint8)
+    x, y = 7, 22
+    original[y, x] = 255
+    rotated = _video.rotate_image(original, degrees)
+    ry, rx = np.argwhere(rotated[..., 0] == 255)[0]
+    uv = (np.array([rx, ry], dtype=np.float64) + 0.5) / (rotated.shape[1], rotated.shape[0])  # pixel centre
+    np.testing.assert_allclose(_video.normalized_to_pixels(uv, (width, height), degrees), [x, y],
+                               atol=PIXEL_TOLERANCE)
+    part = np.array([[(rx + 0.5), (ry + 0.5), 0.9], [5.0, 5.0, 0.0]])
+    back = to_original_pixels(part, (rotated.shape[1], rotated.shape[0]), (width, height), degrees)
+    np.testing.assert_allclose(back[0], [x, y, 0.9], atol=PIXEL_TOLERANCE)
+    np.testing.assert_array_equal(back[1], 0.0)  # missing stays (0, 0, 0)
+
+
+def test_resume_state_keeps_matching_chunks_only(tmp_path):
+    folder = _resume.view_dir(tmp_path / "k.npz", 0, "cam")
+    meta = {"video": "a.mp4", "rotation": 0}
+    _resume.prepare_view(folder, meta)
+    arrays = {part: np.full((2, size, 3), first, dtype=np.float32)
+              for part, size, first in (("body", 33, 1), ("left_hand", 21, 2), ("right_hand", 21, 3), ("face", 478, 4))}
+    for first in (0, 2, 6):  # frames 4-5 missing: the chunk at 6 is not used
+        _resume.save_chunk(folder, first, arrays, np.array([1.0, 2, 3, 4, 0]))
+    assert _resume.finished_chunks(folder, 0, 8) == [(0, 2), (2, 2)]
+    assert _resume.resume_point(folder, 0, 8)[0] == 4
+    assert _resume.finished_chunks(folder, 0, 3) == [(0, 2), (2, 1)]
+    assert _resume.load_view(folder, 0, 3)["body"].shape == (3, 33, 3)
+    with pytest.raises(RuntimeError, match="cover 4 of frames 0..7"):
+        _resume.load_view(folder, 0, 8)
+    _resume.prepare_view(folder, meta)  # same settings: chunks kept
+    assert _resume.resume_point(folder, 0, 8)[0] == 4
+    _resume.prepare_view(folder, {**meta, "rotation": 90})  # other settings: started again
+    assert _resume.resume_point(folder, 0, 8) == (0, None)
+
+
+def test_missing_mediapipe_says_how_to_install(monkeypatch):
+    monkeypatch.setattr(_holistic.importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(ValueError, match=r"not installed; install it with: pip install"):
+        _holistic.check_holistic(1)
+
+
+def test_importing_detection_does_not_import_mediapipe():
+    code = "import sys, smplx_jax.detect, smplx_jax.commands.detect; print('mediapipe' in sys.modules)"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert result.stdout.strip() == "False"
+
+
+@needs_mediapipe
+@pytest.mark.parametrize("complexity", [0, 2])
+def test_model_complexity_that_needs_a_download_fails_clearly(complexity):
+    model = _holistic._mediapipe_root() / "modules" / "pose_landmark" / _holistic._POSE_MODELS[complexity]
+    if model.is_file():
+        pytest.skip(f"{model} is present on this machine")
+    expected = f"--model-complexity {complexity} needs .*{model.name}.*use --model-complexity 1 \\(installed\\)"
+    with pytest.raises(ValueError, match=expected):
+        _holistic.check_holistic(complexity)
+
+
+# --- main subject, with a stand-in single-person detector ----------------------------------------------------------
+
+def draw_people(boxes, size=(400, 300)) -> np.ndarray:
+    """An image with each person as a filled box of grey level 50 (i + 1)."""
+    image = np.zeros((size[1], size[0], 3), dtype=np.uint8)
+    for index, (x0, y0, x1, y1) in enumerate(boxes):
+        image[y0:y1, x0:x1] = 50 * (index + 1)
+    return image
+
+
+def stand_in_detector(prefer):
+    """A single-person detector that sees the boxes still visible and returns the one `prefer` picks (by box)."""
+    def detect(image):
+        people = []
+        for level in np.unique(image[..., 0]):
+            if level == 0:
+                continue
+            ys, xs = np.nonzero(image[..., 0] == level)
+            if len(xs) < 50:  # a sliver left by a mask is not a person
+                continue
+            people.append(np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], dtype=np.float64))
+        if not people:
+            return None
+        x0, y0, x1, y1 = prefer(people)
+        grid = np.stack(np.meshgrid(np.linspace(x0, x1, 11), np.linspace(y0, y1, 3)), -1).reshape(-1, 2)[:33]
+        body = np.concatenate([grid, np.ones((33, 1))], axis=1)
+        zeros = np.zeros
+        return _subject.Landmarks(body=body, left_hand=zeros((21, 3)), right_hand=zeros((21, 3)),
+                                  face=zeros((478, 3)))
+    return detect
+
+
+def smallest(people):
+    return min(people, key=lambda box: (box[2] - box[0]) * (box[3] - box[1]))
+
+
+def test_main_subject_is_the_largest_most_central_person():
+    """The detector prefers the small person at the side; the tracker still starts on the big central one."""
+    image = draw_people([(170, 60, 230, 280), (10, 100, 40, 180)])
+    detector = stand_in_detector(smallest)
+    tracker = _subject.SubjectTracker()
+    person = tracker.step(image, detector, detector)
+    np.testing.assert_allclose(_subject.body_box(person.body), [170, 60, 230, 280])
+    score_big = _subject.subject_score(np.array([170.0, 60, 230, 280]), (400, 300))
+    score_side = _subject.subject_score(np.array([10.0, 100, 40, 180]), (400, 300))
+    assert score_big > score_side
+
+
+def test_track_keeps_the_subject_when_the_detector_prefers_someone_else():
+    detector = stand_in_detector(smallest)
+    tracker = _subject.SubjectTracker()
+    for step in range(20):  # the subject walks right; the bystander stays at the side, then comes close
+        bystander = (10, 100, 40, 180) if step < 10 else (250 + 2 * step, 100, 280 + 2 * step, 180)
+        subject = (150 + 3 * step, 60, 210 + 3 * step, 280)
+        person = tracker.step(draw_people([subject, bystander]), detector, detector)
+        assert person is not None, f"subject lost at step {step}"
+        np.testing.assert_allclose(_subject.body_box(person.body), subject, err_msg=f"step {step}")
+
+
+def test_track_is_dropped_after_missing_frames_and_restarted():
+    detector = stand_in_detector(smallest)
+    tracker = _subject.SubjectTracker()
+    tracker.step(draw_people([(170, 60, 230, 280)]), detector, detector)
+    for _ in range(_subject.LOST_AFTER_FRAMES):
+        assert tracker.step(draw_people([(10, 100, 40, 180)]), detector, detector) is None
+    assert tracker.box is None
+    person = tracker.step(draw_people([(10, 100, 40, 180)]), detector, detector)
+    np.testing.assert_allclose(_subject.body_box(person.body), [10, 100, 40, 180])
+    restored = _subject.SubjectTracker.from_state(tracker.state())
+    np.testing.assert_array_equal(restored.box, tracker.box)
+
+
+# --- MediaPipe Holistic on the shared real sequence ----------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def detected(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("detect")
+    out, preview = folder / "keypoints.npz", folder / "preview.png"
+    code = main(["detect", *map(str, VIDEOS), "--out", str(out), "--frames", f"0:{DETECT_FRAMES}", "--workers", "2",
+                 "--model-complexity", "1", "--preview", str(preview), "--quiet"])
+    assert code == 0
+    from smplx_jax.io import load_keypoints
+    return load_keypoints(out), out, preview
+
+
+@needs_mediapipe
+@needs_sequence
+def test_holistic_finds_the_subject_in_every_view(detected):
+    keypoints, out, preview = detected
+    assert keypoints.camera_names == ("cam01", "cam02", "cam03", "cam04")
+    assert keypoints.num_frames == DETECT_FRAMES and keypoints.fps == pytest.approx(60.0)
+    np.testing.assert_array_equal(keypoints.image_size, [[1080, 1920], [1080, 1920], [1088, 1920], [1088, 1920]])
+    body = keypoints.body
+    assert (body[..., 2] > 0.5).sum(-1).min() >= 20, "body not found in some view/frame"
+    for camera, (width, height) in enumerate(keypoints.image_size):
+        visible = body[camera][body[camera, ..., 2] > 0.5]
+        assert visible[:, 0].min() >= 0 and visible[:, 0].max() < width, keypoints.camera_names[camera]
+        assert visible[:, 1].min() >= 0 and visible[:, 1].max() < height, keypoints.camera_names[camera]
+    torso = np.linalg.norm(body[..., 11, :2] - body[..., 23, :2], axis=-1)  # left shoulder to left hip
+    assert torso.min() > 150, "the subject is about 1000 px tall in these views"
+    for wrist, elbow in ((15, 13), (16, 14)):
+        forearm = np.linalg.norm(body[..., wrist, :2] - body[..., elbow, :2], axis=-1)
+        assert np.all(forearm < WRIST_TO_ELBOW_MAX * torso), f"wrist {wrist} far from elbow {elbow}"
+    for hand, wrist in ((keypoints.left_hand, 15), (keypoints.right_hand, 16)):
+        found = hand[..., 0, 2] > 0
+        assert found.any(), "no hand found at all"
+        gap = np.linalg.norm(hand[..., 0, :2] - body[..., wrist, :2], axis=-1)
+        assert np.all(gap[found] < HAND_TO_WRIST_MAX * torso[found]), "a hand is not at the wrist of its side"
+        assert np.all(hand[~found] == 0), "a missing hand must be all zeros"
+    for part in ("body", "left_hand", "right_hand", "face"):
+        confidence = getattr(keypoints, part)[..., 2]
+        assert confidence.min() >= 0 and confidence.max() <= 1, part
+    assert not _resume.partial_dir(out).exists(), "the resume folder is removed once the file is written"
+    picture = cv2.imread(str(preview))
+    assert picture is not None and picture.shape[0] == 960 and picture.shape[1] > 4 * 500
+
+
+@needs_mediapipe
+@needs_sequence
+def test_interrupted_run_resumes(tmp_path):
+    """Ctrl-C after some chunks leaves no output file; the next run keeps those chunks and detects only the rest."""
+    out = tmp_path / "keypoints.npz"
+    videos = [str(VIDEOS[2]), str(VIDEOS[3])]
+    frames = 4
+    script = textwrap.dedent(f"""
+        import sys
+        from smplx_jax.detect import detect_videos
+        if __name__ == "__main__":
+            try:
+                detect_videos({videos!r}, {str(out)!r}, frames=(0, {frames}), workers=1, chunk_frames=1,
+                              show_progress=False)
+            except KeyboardInterrupt:
+                sys.exit(130)
+    """)
+    (tmp_path / "interrupted.py").write_text(script)
+    process = subprocess.Popen([sys.executable, str(tmp_path / "interrupted.py")], cwd=ROOT, start_new_session=True)
+    first_view = _resume.view_dir(out, 0, "cam03")
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(first_view.glob("chunk-*.npz"))) < 2 and process.poll() is None:
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGINT)
+    assert process.wait(timeout=60) in (130, -signal.SIGINT), "the run was not interrupted"
+    assert not out.exists(), "an interrupted run must not leave the output file"
+    kept = sorted(_resume.partial_dir(out).glob("*/chunk-*.npz"))
+    assert 2 <= len(kept) < 2 * frames, f"expected some but not all chunks, found {len(kept)}"
+    cached = {path: np.load(path)["body"] for path in kept}
+
+    from smplx_jax.detect import detect_videos
+    summary = detect_videos(videos, out, frames=(0, frames), workers=2, chunk_frames=1, show_progress=False)
+    assert out.exists()
+    assert summary.frames_detected == 2 * frames - len(kept)
+    for path, body in cached.items():  # kept chunks are reused as they were
+        camera = 0 if path.parent.name.startswith("00") else 1
+        first = int(path.stem.split("-")[1])
+        np.testing.assert_array_equal(summary.keypoints.body[camera, first], body[0])
+    assert (summary.keypoints.body[..., 2] > 0.5).sum(-1).min() >= 20
