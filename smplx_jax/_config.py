@@ -1,0 +1,99 @@
+"""Configuration of the fitter: every weight, iteration count and option, with its unit."""
+
+from __future__ import annotations
+
+import dataclasses
+
+DEFAULT_BODY_WEIGHTS = (
+    # MediaPipe pose landmarks 0..32. Face points of the pose model are weak (the face part covers them), hips sit
+    # higher and wider than SMPL-X's hip joints, hands are handled by the hand part when it is detected.
+    0.5, 0.2, 0.3, 0.2, 0.2, 0.3, 0.2, 0.5, 0.5, 0.2, 0.2,  # nose, eyes, ears, mouth
+    1.0, 1.0, 1.0, 1.0, 1.0, 1.0,  # shoulders, elbows, wrists
+    0.3, 0.3, 0.3, 0.3, 0.3, 0.3,  # pinky, index, thumb knuckles
+    0.7, 0.7, 1.0, 1.0, 1.0, 1.0,  # hips, knees, ankles
+    0.7, 0.7, 0.7, 0.7,  # heels, foot index
+)
+"""Per-keypoint weights of the body residual, MediaPipe pose order (33)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class FitConfig:
+    """How :func:`smplx_jax.fit` weighs and solves the problem. Residuals are in pixels; costs in pixels squared.
+
+    Total cost = w_body L_body + w_hand L_hand + w_face L_face + w_reg L_reg + temporal terms, where each data term
+    L = sum over keypoints k and views c of weight_k / n_k * rho(|proj_c(X_k) - x_ck|^2), n_k the number of views
+    that see keypoint k, and rho the robust loss.
+    """
+
+    body_weight: float = 1.0
+    """w_body: weight of the body keypoint residual."""
+    hand_weight: float = 0.5
+    """w_hand: weight of the hand landmark residual (both hands)."""
+    face_weight: float = 0.2
+    """w_face: weight of the face landmark residual."""
+    body_confidence_threshold: float = 0.5
+    """Body keypoints enter the residual only when their confidence exceeds this (the seed method's 0.5)."""
+    part_confidence_threshold: float = 0.0
+    """Hand and face landmarks enter when their confidence exceeds this."""
+    body_keypoint_weights: tuple[float, ...] = DEFAULT_BODY_WEIGHTS
+    """Per-keypoint weights of the 33 body landmarks."""
+    face_landmarks: str = "ibug"
+    """Which face landmarks enter the face residual: 'ibug' (the 51 iBUG-68 correspondences, fast) or 'all' (every
+    mapped landmark of the 478)."""
+    robust_loss: str = "cauchy"
+    """'cauchy' (rho(s) = sigma^2 log(1 + s / sigma^2)), 'geman_mcclure' (rho(s) = sigma^2 s / (sigma^2 + s)) or
+    'l2'; applied per keypoint and view as IRLS weights."""
+    robust_scale_px: float = 10.0
+    """sigma of the robust loss, pixels: errors well above it stop pulling."""
+    reg_l2_weight: float = 20.0
+    """w_reg for the L2 part: px^2 per rad^2 (pose), per unit^2 (betas, expression), multiplied by the count of views."""
+    reg_l1_weight: float = 5.0
+    """L1 part of the regularisation, px^2 per rad (smoothed |x| with eps = 1e-3)."""
+    pose_reg_scale: float = 1.0
+    """Relative weight of body pose regularisation."""
+    hand_reg_scale: float = 1.0
+    """Relative weight of hand pose regularisation (about the model's hand mean)."""
+    shape_reg_scale: float = 1.0
+    """Relative weight of betas regularisation."""
+    expression_reg_scale: float = 1.0
+    """Relative weight of expression (and jaw) regularisation."""
+    smooth_joints_weight: float = 2.0e4
+    """Temporal term: weight (px^2 per m^2 ... in practice a dimensionless multiplier on metres^2 x 1e4) of second
+    differences of joint positions between neighbouring frames."""
+    smooth_pose_weight: float = 50.0
+    """Temporal term: weight (px^2 per rad^2) of second differences of pose parameters between neighbouring frames."""
+    init_iterations: int = 8
+    """Levenberg-Marquardt iterations of the staged start (global placement and body against the 3D skeleton)."""
+    iterations: int = 12
+    """Levenberg-Marquardt iterations of the full joint solve."""
+    cg_iterations: int = 40
+    """Preconditioned conjugate-gradient iterations per LM step when frames are coupled."""
+    fit_hands: bool = True
+    """Fit finger poses to the hand landmarks."""
+    fit_face: bool = True
+    """Fit jaw, eyes and expression to the face landmarks."""
+    fit_shape: bool = True
+    """Refine the shared betas in the joint solve (else keep the bone-length estimate)."""
+    window: int = 256
+    """Frames per solve window; longer sequences are split into overlapping windows (bounded memory)."""
+    window_overlap: int = 16
+    """Frames shared by neighbouring windows, blended linearly so that the seams are invisible."""
+    swap_repair: bool = True
+    """Detect and undo stretches of frames where a view's left and right labels are swapped."""
+
+    def __post_init__(self):
+        if len(self.body_keypoint_weights) != 33:
+            raise ValueError(f"FitConfig.body_keypoint_weights: {len(self.body_keypoint_weights)} values, expected 33")
+        if self.face_landmarks not in ("ibug", "all"):
+            raise ValueError(f"FitConfig.face_landmarks: '{self.face_landmarks}', expected 'ibug' or 'all'")
+        if self.robust_loss not in ("cauchy", "geman_mcclure", "l2"):
+            raise ValueError(f"FitConfig.robust_loss: '{self.robust_loss}', expected cauchy, geman_mcclure or l2")
+        for name in ("iterations", "init_iterations", "cg_iterations", "window"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"FitConfig.{name}: {getattr(self, name)}, expected a positive integer")
+        if not 0 <= self.window_overlap < self.window // 2:
+            raise ValueError(f"FitConfig.window_overlap: {self.window_overlap}, expected 0..{self.window // 2 - 1}")
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if isinstance(value, float) and value < 0:
+                raise ValueError(f"FitConfig.{field.name}: {value}, expected a non-negative number")

@@ -1,0 +1,193 @@
+"""Starting point of a fit: repair left/right swaps, triangulate, body shape from bone lengths, global placement.
+
+Everything here works on the MediaPipe body layout (33 landmarks) and is cheap next to the solve.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from smplx_jax._cameras import Cameras, project
+from smplx_jax._lbs import PointModel, pose_points
+from smplx_jax._params import BodyParams
+from smplx_jax._rotation import matrix_to_axis_angle
+from smplx_jax._triangulate import triangulate
+
+BODY_SWAP = np.array([0, 4, 5, 6, 1, 2, 3, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17, 20, 19, 22, 21, 24, 23,
+                      26, 25, 28, 27, 30, 29, 32, 31])
+"""MediaPipe pose landmark index of each landmark's left/right mirror (nose stays)."""
+TORSO = np.array([11, 12, 23, 24])
+"""Shoulders and hips: the rigid part that fixes global orientation and translation."""
+BONES = np.array([(11, 13), (13, 15), (12, 14), (14, 16), (23, 25), (25, 27), (24, 26), (26, 28), (11, 12),
+                  (23, 24), (11, 23), (12, 24), (27, 29), (28, 30)])
+"""Landmark pairs whose distances fix the body shape: arms, legs, shoulder and hip width, torso sides, heels."""
+SWAP_RATIO = 0.6
+"""A view-frame counts as swapped when the swapped labels reproject at most this fraction of the error."""
+SWAP_MIN_ERROR = 0.08
+"""... and the unswapped error exceeds this fraction of the subject's height in pixels (a real swap is large)."""
+SWAP_MEDIAN_FRAMES = 5
+_project_jit = jax.jit(project)
+
+
+def quiet_nanmedian(values: np.ndarray, axis: int) -> np.ndarray:
+    """np.nanmedian that returns NaN for all-NaN slices without warning."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(values, axis=axis)
+
+
+def _view_error(camera: Cameras, points: np.ndarray, body: np.ndarray) -> np.ndarray:
+    """Median reprojection error (px) of one view's confident body landmarks per frame: (F,), NaN if < 6 seen."""
+    projected, _ = _project_jit(camera, jnp.asarray(np.nan_to_num(points)))
+    error = np.linalg.norm(np.asarray(projected)[:, 0] - body[..., :2], axis=-1)
+    seen = (body[..., 2] > 0.5) & np.all(np.isfinite(points), axis=-1)
+    error = np.where(seen, error, np.nan)
+    return quiet_nanmedian(np.where(seen.sum(-1, keepdims=True) >= 6, error, np.nan), axis=-1)
+
+
+def detect_swaps(cameras: Cameras, body: np.ndarray, *, min_views: int = 3) -> np.ndarray:
+    """Find view-frames whose body left/right labels are swapped.
+
+    Each view is compared with the triangulation of the other views: when mirroring its labels cuts its reprojection
+    error well below the original one, and the original error is large for the subject's size, the view-frame is
+    swapped. Decisions are median-filtered over time (swaps come in stretches).
+
+    Args:
+        cameras: C cameras.
+        body: (C, F, 33, 3) body keypoints.
+    Returns:
+        (C, F) bool.
+    """
+    num_cameras, num_frames = body.shape[:2]
+    swapped = np.zeros((num_cameras, num_frames), bool)
+    if num_cameras < min_views:
+        return swapped
+    for view in range(num_cameras):
+        others = [c for c in range(num_cameras) if c != view]
+        tri = triangulate(cameras.select([cameras.names[c] for c in others]), body[others], min_confidence=0.5)
+        camera = cameras.select([cameras.names[view]])
+        plain = _view_error(camera, tri.points, body[view])
+        mirrored = _view_error(camera, tri.points, body[view][:, BODY_SWAP])
+        seen = body[view, :, :, 2] > 0.5
+        ys = np.where(seen, body[view, :, :, 1], np.nan)
+        with np.errstate(all="ignore"):
+            height = np.nanmax(ys, axis=1) - np.nanmin(ys, axis=1)
+        decision = (mirrored < SWAP_RATIO * plain) & (plain > SWAP_MIN_ERROR * np.nan_to_num(height, nan=np.inf))
+        swapped[view] = _median_filter(decision, SWAP_MEDIAN_FRAMES)
+    return swapped
+
+
+def _median_filter(flags: np.ndarray, width: int) -> np.ndarray:
+    padded = np.pad(flags.astype(np.int32), width // 2, mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, width)
+    return windows.sum(-1) > width // 2
+
+
+def repair_swaps(parts: dict[str, np.ndarray], swapped: np.ndarray) -> dict[str, np.ndarray]:
+    """Undo the swaps: mirror body labels and exchange the hands in the flagged view-frames."""
+    flag = swapped[:, :, None, None]
+    body = np.where(flag, parts["body"][:, :, BODY_SWAP], parts["body"])
+    left = np.where(flag, parts["right_hand"], parts["left_hand"])
+    right = np.where(flag, parts["left_hand"], parts["right_hand"])
+    return {**parts, "body": body, "left_hand": left, "right_hand": right}
+
+
+def body_landmarks_rest(points_model: PointModel, body_fn, betas: jax.Array, template: BodyParams) -> jax.Array:
+    """Model body landmarks (33, 3) in the rest pose for these betas."""
+    params = BodyParams(**{**template.as_dict(), "betas": betas})
+    out = pose_points(points_model, params)
+    return body_fn(out.joints, out.points)
+
+
+def fit_shape_to_bones(points_model: PointModel, body_fn, template: BodyParams, points: np.ndarray,
+                       *, reg: float = 0.02) -> np.ndarray:
+    """Betas whose rest-pose bone lengths match the median triangulated ones (optimistix Levenberg-Marquardt).
+
+    Args:
+        points_model: keypoints-only model.
+        body_fn: (joints, points) -> (33, 3) body landmarks.
+        template: zero parameters (no batch) of the model.
+        points: (F, 33, 3) triangulated body landmarks, NaN where missing.
+        reg: weight of |betas|^2 (metres^2 per unit^2).
+    Returns:
+        (B,) betas.
+    """
+    lengths = np.linalg.norm(points[:, BONES[:, 0]] - points[:, BONES[:, 1]], axis=-1)
+    target = quiet_nanmedian(lengths, axis=0)
+    known = np.isfinite(target)
+    num_betas = template.betas.shape[-1]
+    if not known.any() or num_betas == 0:
+        return np.zeros(num_betas)
+    target = jnp.asarray(np.where(known, target, 0.0), template.betas.dtype)
+    mask = jnp.asarray(known, template.betas.dtype)
+    betas = _solve_bone_lengths(points_model, body_fn, template, target, mask, jnp.asarray(reg, target.dtype))
+    return np.asarray(betas)
+
+
+@functools.partial(jax.jit, static_argnames=("body_fn",))
+def _solve_bone_lengths(points_model, body_fn, template, target, mask, reg):
+    def residuals(betas, _):
+        rest = body_landmarks_rest(points_model, body_fn, betas, template)
+        model_lengths = jnp.linalg.norm(rest[BONES[:, 0]] - rest[BONES[:, 1]], axis=-1)
+        return jnp.concatenate([mask * (model_lengths - target), jnp.sqrt(reg) * betas])
+
+    solver = optx.LevenbergMarquardt(rtol=1e-6, atol=1e-8)
+    solution = optx.least_squares(residuals, solver, jnp.zeros_like(template.betas), max_steps=50, throw=False)
+    return solution.value
+
+
+def procrustes(source: np.ndarray, target: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation R and translation c minimising sum_i w_i |R source_i + c - target_i|^2 (Kabsch, no scale)."""
+    w = weights / max(weights.sum(), 1e-12)
+    mu_s, mu_t = w @ source, w @ target
+    cov = ((target - mu_t) * w[:, None]).T @ (source - mu_s)
+    u, _, vt = np.linalg.svd(cov)
+    d = np.sign(np.linalg.det(u @ vt))
+    rotation = u @ np.diag([1.0, 1.0, d]) @ vt
+    return rotation, mu_t - rotation @ mu_s
+
+
+def place_globally(rest_body: np.ndarray, pelvis: np.ndarray, points: np.ndarray, confidence: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-frame global orientation and translation from the torso (Procrustes), interpolated where it is unseen.
+
+    Args:
+        rest_body: (33, 3) model body landmarks in the rest pose (no translation).
+        pelvis: (3,) model pelvis joint in the rest pose.
+        points: (F, 33, 3) triangulated landmarks (NaN where missing).
+        confidence: (F, 33).
+    Returns:
+        global_orient (F, 3) axis-angle, transl (F, 3), placed (F,) bool (False = interpolated).
+    """
+    num_frames = points.shape[0]
+    orient = np.zeros((num_frames, 3))
+    transl = np.zeros((num_frames, 3))
+    placed = np.zeros(num_frames, bool)
+    # torso plus the head and knees when seen: more points, better conditioned rotation
+    use = np.concatenate([TORSO, [0, 25, 26]])
+    rotations = np.tile(np.eye(3), (num_frames, 1, 1))
+    for f in range(num_frames):
+        ok = np.all(np.isfinite(points[f, use]), axis=-1)
+        if ok[: len(TORSO)].sum() < 3:
+            continue
+        weights = np.where(ok, confidence[f, use], 0.0) * np.where(np.arange(len(use)) < len(TORSO), 1.0, 0.3)
+        rotation, offset = procrustes(rest_body[use][ok], points[f, use][ok], weights[ok])
+        # posed = R (p - J0) + J0 + transl = R p + offset  =>  transl = offset - J0 + R J0
+        rotations[f] = rotation
+        transl[f] = offset - pelvis + rotation @ pelvis
+        placed[f] = True
+    orient = np.asarray(matrix_to_axis_angle(jnp.asarray(rotations)), np.float64)
+    if placed.any() and not placed.all():
+        frames = np.arange(num_frames)
+        nearest = np.array([frames[placed][np.argmin(np.abs(frames[placed] - f))] for f in frames])
+        for f in np.flatnonzero(~placed):
+            orient[f] = orient[nearest[f]]
+        for axis in range(3):
+            transl[:, axis] = np.interp(frames, frames[placed], transl[placed, axis])
+    return orient, transl, placed
