@@ -2,7 +2,7 @@
 
 from smplx_jax._cameras import Cameras, project, undistort_points
 from smplx_jax._config import FitConfig
-from smplx_jax._fit import FitResult, fit
+from smplx_jax._fit import FitProblem, FitResult, fit, prepare
 from smplx_jax._lbs import (
     BodyOutput,
     KeypointOutput,
@@ -25,6 +25,7 @@ __all__ = [
     "BodyParams",
     "Cameras",
     "FitConfig",
+    "FitProblem",
     "FitResult",
     "KeypointOutput",
     "PointModel",
@@ -38,6 +39,7 @@ __all__ = [
     "mediapipe_keypoints",
     "mediapipe_vertex_ids",
     "pose_points",
+    "prepare",
     "project",
     "rodrigues",
     "select_points",

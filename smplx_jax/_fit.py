@@ -70,6 +70,22 @@ def _layout(model: SMPLXModel) -> Layout:
     ))
 
 
+def _pose_columns(model: SMPLXModel, layout: Layout) -> dict:
+    """How the per-frame variables drive the full pose (55 joints x 3): FrameConstants' pose fields."""
+    offsets = layout.offsets()
+    column = np.full(layout.size, 165)
+    for name, joint in (("global_orient", 0), ("jaw_pose", 22), ("leye_pose", 23), ("reye_pose", 24)):
+        column[offsets[name]] = np.arange(3 * joint, 3 * joint + 3)
+    column[offsets["body_pose"]] = np.arange(3, 66)
+    hands = [np.arange(offsets[n].start, offsets[n].stop) for n in ("left_hand_pose", "right_hand_pose")]
+    if not model.use_pca:
+        column[hands[0]] = np.arange(75, 120)
+        column[hands[1]] = np.arange(120, 165)
+    components = np.stack([np.asarray(model.hand_components_left), np.asarray(model.hand_components_right)])
+    return dict(pose_column=jnp.asarray(column, jnp.int32), hand_columns=jnp.asarray(np.stack(hands), jnp.int32),
+                hand_components=jnp.asarray(components, model.dtype), hand_pca=bool(model.use_pca))
+
+
 def _indices(layout: Layout, names: tuple[str, ...]) -> tuple[int, ...]:
     offsets = layout.offsets()
     return tuple(int(i) for name in names for i in range(offsets[name].start, offsets[name].stop))
@@ -170,7 +186,7 @@ def _solve_windows(frame_fn, x0, s0, data: FrameData, constants, pose_weight, fe
     results, stats = [], []
     for start, stop in windows:
         chunk = jax.tree_util.tree_map(lambda a: a[start:stop], data)
-        x, s, st = solve_sequence(frame_fn, jnp.asarray(x0[start:stop]), s0, chunk, constants, pose_weight,
+        x, s, st = solve_sequence(frame_fn, jnp.asarray(x0[start:stop], s0.dtype), s0, chunk, constants, pose_weight,
                                   feature_weight, iterations=iterations, cg_iterations=config.cg_iterations)
         x = np.asarray(x)
         results.append((start, stop, x))
@@ -180,8 +196,159 @@ def _solve_windows(frame_fn, x0, s0, data: FrameData, constants, pose_weight, fe
     return _blend_windows(results, num_frames) if len(results) > 1 else results[0][2], s, stats
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class FitProblem:
+    """A prepared fit: repaired detections, the triangulated skeleton and the start (shape, global placement).
+
+    Everything a solver needs for the full objective: :meth:`frame_function`, :meth:`data`, :meth:`constants`,
+    :meth:`smooth_weights`. Baselines and tests build on it, so that every method minimises the same cost.
+    """
+
+    model: SMPLXModel
+    cameras: Cameras
+    config: FitConfig
+    layout: Layout
+    chosen: np.ndarray
+    """Indices of the fitted landmarks among the 553 Holistic ones."""
+    stacked: np.ndarray
+    """(C, F, 553, 3) detections after the swap repair."""
+    swapped: np.ndarray
+    placed: np.ndarray
+    """(F,) frames whose torso was triangulated (the others are interpolated)."""
+    triangulation: object
+    betas: np.ndarray
+    """(B,) start shape from the bone lengths."""
+    base: np.ndarray
+    """(F, P) start of every per-frame variable (global placement from the torso, the rest zero)."""
+    points_model: object
+    rows: np.ndarray
+    fps: float
+    timings: dict
+
+    @property
+    def num_frames(self) -> int:
+        return self.base.shape[0]
+
+    def free(self, stage: str) -> tuple[int, ...]:
+        """Per-frame variables solved in a stage: 'body' (the staged start) or 'full'."""
+        fields = ["global_orient", "transl", "body_pose"]
+        if stage == "full":
+            if self.config.fit_hands:
+                fields += ["left_hand_pose", "right_hand_pose"]
+            if self.config.fit_face:
+                fields += ["jaw_pose", "expression"]
+        return _indices(self.layout, tuple(fields))
+
+    def frame_function(self, stage: str, analytic: bool | None = None):
+        """The per-frame residual function of a stage; analytic Jacobians unless the model has pose correctives."""
+        analytic = self.points_model.posedirs is None if analytic is None else analytic
+        if stage == "body":
+            return frame_function(self.layout, self.free("body"), "3d", self.config.robust_loss, 50.0, analytic)
+        return frame_function(self.layout, self.free("full"), "2d", self.config.robust_loss,
+                              self.config.robust_scale_px, analytic)
+
+    def smooth_weights(self, stage: str) -> jax.Array:
+        return jnp.asarray(_smooth_weights(self.layout, self.config, self.free(stage)), self.model.dtype)
+
+    def constants(self, betas: np.ndarray) -> FrameConstants:
+        table, dtype, config = keypoint_map(self.model), self.model.dtype, self.config
+        chosen = self.chosen
+        l2, l1 = _prior_weights(self.layout, config, tuple(name for name, _ in self.layout.fields))
+        return FrameConstants(
+            points_model=self.points_model, cameras=self.cameras,
+            joint_index=jnp.asarray(np.where(table.kind[chosen] == KIND_JOINT, table.joint[chosen], 0), jnp.int32),
+            point_rows=jnp.asarray(self.rows, jnp.int32), point_weights=jnp.asarray(table.weights[chosen], dtype),
+            is_joint=jnp.asarray(table.kind[chosen] == KIND_JOINT), body_rows=jnp.arange(33, dtype=jnp.int32),
+            reg_l2=jnp.asarray(l2, dtype), reg_l1=jnp.asarray(l1, dtype), betas=jnp.asarray(betas, dtype),
+            betas_reg=jnp.full((self.model.num_betas,),
+                               config.reg_l2_weight * config.shape_reg_scale / self.num_frames, dtype),
+            **_pose_columns(self.model, self.layout),
+            transl_columns=jnp.asarray(np.arange(self.layout.offsets()["transl"].start,
+                                                 self.layout.offsets()["transl"].stop), jnp.int32),
+            expression_columns=jnp.asarray(np.arange(self.layout.offsets()["expression"].start,
+                                                     self.layout.offsets()["expression"].stop), jnp.int32),
+        )
+
+    def data(self, base: np.ndarray | None = None) -> FrameData:
+        dtype, config = self.model.dtype, self.config
+        tri = self.triangulation
+        weights_3d = (np.where(np.isfinite(tri.points[..., 0]), tri.confidence, 0.0)
+                      * np.asarray(config.body_keypoint_weights))
+        return FrameData(
+            base=jnp.asarray(self.base if base is None else base, dtype),
+            pixels=jnp.asarray(np.moveaxis(self.stacked[:, :, self.chosen, :2], 0, 1), dtype),
+            weights=jnp.asarray(np.moveaxis(_observation_weights(self.stacked, self.chosen, config), 0, 1), dtype),
+            target_3d=jnp.asarray(np.nan_to_num(tri.points), dtype),
+            weights_3d=jnp.asarray(weights_3d, dtype),
+        )
+
+    def params(self, base: np.ndarray, betas: np.ndarray) -> BodyParams:
+        """BodyParams (leading F) from per-frame variables and the shared betas."""
+        dtype = self.model.dtype
+        values = self.layout.unpack(jnp.asarray(base, dtype))
+        return BodyParams(betas=jnp.broadcast_to(jnp.asarray(betas, dtype), (base.shape[0], self.model.num_betas)),
+                          **values)
+
+
+def prepare(model: SMPLXModel, cameras: Cameras, keypoints, config: FitConfig | None = None) -> FitProblem:
+    """Repair swaps, triangulate, and find the start of a fit (shape from bone lengths, placement from the torso)."""
+    config = FitConfig() if config is None else config
+    timings = {}
+    t_start = time.perf_counter()
+    cameras = cameras.select(keypoints.camera_names)
+    num_frames = keypoints.num_frames
+    if num_frames < 1:
+        raise ValueError("keypoints: 0 frames; expected at least one frame to fit")
+    chosen = _selected_landmarks(model, config)
+    table = keypoint_map(model)
+
+    stacked = _stack_parts(keypoints)
+    parts = {"body": stacked[:, :, :33], "left_hand": stacked[:, :, 33:54], "right_hand": stacked[:, :, 54:75]}
+    swapped = (detect_swaps(cameras, parts["body"]) if config.swap_repair
+               else np.zeros((len(cameras.names), num_frames), bool))
+    if swapped.any():
+        repaired = repair_swaps(parts, swapped)
+        stacked = np.concatenate([repaired["body"], repaired["left_hand"], repaired["right_hand"],
+                                  stacked[:, :, 75:]], axis=2)
+    tri = triangulate(cameras, stacked[:, :, :33], min_confidence=config.body_confidence_threshold)
+    timings["triangulate_s"] = time.perf_counter() - t_start
+
+    # only the vertices of the chosen landmarks are skinned
+    t0 = time.perf_counter()
+    used_points = chosen[table.kind[chosen] == KIND_POINT]
+    body_points = np.arange(33)[table.kind[:33] == KIND_POINT]
+    vertex_ids = np.unique(table.vertices[np.concatenate([used_points, body_points])].reshape(-1))
+    points_model = select_points(model, vertex_ids)
+    layout = _layout(model)
+    zeros = BodyParams.zeros(model)
+    body_fn = LandmarkSelector.build(table, vertex_ids, np.arange(33))
+    betas = fit_shape_to_bones(points_model, body_fn, zeros, tri.points)
+    rest_params = BodyParams(**{**zeros.as_dict(), "betas": jnp.asarray(betas, model.dtype)})
+    rest_out = jax.jit(pose_points)(points_model, rest_params)
+    rest_body = np.asarray(body_fn(rest_out.joints, rest_out.points))
+    orient, transl, placed = place_globally(rest_body, np.asarray(rest_out.joints[0]), tri.points, tri.confidence)
+    if not placed.any():
+        raise ValueError(
+            "keypoints: no frame has the torso (shoulders and hips) seen by two or more views with confidence above "
+            f"{config.body_confidence_threshold}; nothing to fit (check that the calibration matches the videos)"
+        )
+    base = {**{name: np.zeros((num_frames,) + shape) for name, shape in layout.fields},
+            "global_orient": orient, "transl": transl}
+    timings["initialise_s"] = time.perf_counter() - t0
+    return FitProblem(
+        model=model, cameras=cameras, config=config, layout=layout, chosen=chosen,
+        stacked=np.nan_to_num(stacked), swapped=swapped, placed=placed, triangulation=tri, betas=betas,
+        base=layout.pack(base, (num_frames,)), points_model=points_model,
+        rows=_point_rows(table, vertex_ids, chosen), fps=float(keypoints.fps), timings=timings,
+    )
+
+
 def fit(model: SMPLXModel, cameras: Cameras, keypoints, config: FitConfig | None = None, *, progress=None) -> FitResult:
     """Fit the model to a multi-view keypoint sequence.
+
+    Stages: swap repair and triangulation; shape from bone lengths and placement from the torso; body pose
+    against the triangulated skeleton (3D); then every part against the 2D detections in all views, with the shared
+    betas and the temporal terms (Levenberg-Marquardt over the whole sequence, in windows when it is long).
 
     Args:
         model: from :func:`smplx_jax.load_model`.
@@ -192,144 +359,63 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints, config: FitConfig | None
     Returns:
         :class:`FitResult`.
     """
-    config = FitConfig() if config is None else config
-    timings = {}
     t_start = time.perf_counter()
-    cameras = cameras.select(keypoints.camera_names)
-    dtype = model.dtype
-    num_frames = keypoints.num_frames
-    if num_frames < 1:
-        raise ValueError("keypoints: 0 frames; expected at least one frame to fit")
-    chosen = _selected_landmarks(model, config)
-    table = keypoint_map(model)
+    problem = prepare(model, cameras, keypoints, config)
+    config, dtype, num_frames = problem.config, model.dtype, problem.num_frames
+    timings = dict(problem.timings)
+    base, betas = problem.base.copy(), problem.betas
 
-    # --- detections: repair left/right swaps, triangulate the body
-    stacked = _stack_parts(keypoints)
-    parts = {"body": stacked[:, :, :33], "left_hand": stacked[:, :, 33:54], "right_hand": stacked[:, :, 54:75]}
-    swapped = detect_swaps(cameras, parts["body"]) if config.swap_repair else np.zeros((len(cameras.names), num_frames), bool)
-    if swapped.any():
-        repaired = repair_swaps(parts, swapped)
-        stacked = np.concatenate([repaired["body"], repaired["left_hand"], repaired["right_hand"], stacked[:, :, 75:]], axis=2)
-    tri = triangulate(cameras, stacked[:, :, :33], min_confidence=config.body_confidence_threshold)
-    timings["triangulate_s"] = time.perf_counter() - t_start
-
-    # --- model parts the residual needs: only the vertices of the chosen landmarks
-    used_points = chosen[table.kind[chosen] == KIND_POINT]
-    body_points = np.arange(33)[table.kind[:33] == KIND_POINT]
-    vertex_ids = np.unique(table.vertices[np.concatenate([used_points, body_points])].reshape(-1))
-    points_model = select_points(model, vertex_ids)
-    rows = _point_rows(table, vertex_ids, chosen)
-    layout = _layout(model)
-    zeros = BodyParams.zeros(model)
-
-    body_fn = LandmarkSelector.build(table, vertex_ids, np.arange(33))
-
-    # --- shape from bone lengths, global placement from the torso
     t0 = time.perf_counter()
-    betas = fit_shape_to_bones(points_model, body_fn, zeros, tri.points)
-    rest_params = BodyParams(**{**zeros.as_dict(), "betas": jnp.asarray(betas, dtype)})
-    rest_out = jax.jit(pose_points)(points_model, rest_params)
-    rest_body = np.asarray(body_fn(rest_out.joints, rest_out.points))
-    orient, transl, placed = place_globally(rest_body, np.asarray(rest_out.joints[0]), tri.points, tri.confidence)
-    if not placed.any():
-        raise ValueError(
-            "keypoints: no frame has the torso (shoulders and hips) seen by two or more views with confidence above "
-            f"{config.body_confidence_threshold}; nothing to fit (check the calibration matches the videos)"
-        )
-    timings["initialise_s"] = time.perf_counter() - t0
-    base = {**{name: np.zeros((num_frames,) + shape) for name, shape in layout.fields},
-            "global_orient": orient, "transl": transl}
-    base_vector = layout.pack(base, (num_frames,))
-
-    joint_index = np.where(table.kind[chosen] == KIND_JOINT, table.joint[chosen], 0)
-    body_rows = np.arange(33)
-    l2_full, l1_full = _prior_weights(layout, config, tuple(name for name, _ in layout.fields))
-    weights_2d = _observation_weights(stacked, chosen, config)  # (C, F, K)
-    target_3d = np.nan_to_num(tri.points)
-    weights_3d = np.where(np.isfinite(tri.points[..., 0]), tri.confidence, 0.0) * np.asarray(config.body_keypoint_weights)
-
-    def constants_for(fit_betas: bool, betas_now: np.ndarray) -> FrameConstants:
-        return FrameConstants(
-            points_model=points_model, cameras=cameras, joint_index=jnp.asarray(joint_index, jnp.int32),
-            point_rows=jnp.asarray(rows, jnp.int32), point_weights=jnp.asarray(table.weights[chosen], dtype),
-            is_joint=jnp.asarray(table.kind[chosen] == KIND_JOINT), body_rows=jnp.asarray(body_rows, jnp.int32),
-            reg_l2=jnp.asarray(l2_full, dtype), reg_l1=jnp.asarray(l1_full, dtype),
-            betas=jnp.asarray(betas_now, dtype),
-            betas_reg=jnp.full((model.num_betas,), config.reg_l2_weight * config.shape_reg_scale / num_frames, dtype),
-        )
-
-    def frame_data(base_now: np.ndarray) -> FrameData:
-        return FrameData(
-            base=jnp.asarray(base_now, dtype),
-            pixels=jnp.asarray(np.moveaxis(np.nan_to_num(stacked[:, :, chosen, :2]), 0, 1), dtype),
-            weights=jnp.asarray(np.moveaxis(weights_2d, 0, 1), dtype),
-            target_3d=jnp.asarray(target_3d, dtype),
-            weights_3d=jnp.asarray(weights_3d, dtype),
-        )
-
-    # --- stage 1: global placement and body pose against the triangulated skeleton (3D, robust in mm)
-    t0 = time.perf_counter()
-    free_a = _indices(layout, ("global_orient", "transl", "body_pose"))
-    fn_a = frame_function(layout, free_a, "3d", config.robust_loss, 50.0)
-    x_a, _, stats_a = _solve_windows(
-        fn_a, base_vector[:, np.asarray(free_a)], jnp.zeros((0,), dtype), frame_data(base_vector),
-        constants_for(False, betas), jnp.asarray(_smooth_weights(layout, config, free_a), dtype),
-        config.smooth_joints_weight, config, config.init_iterations, progress, "initialise")
-    base_vector[:, np.asarray(free_a)] = x_a
+    free = np.asarray(problem.free("body"))
+    x, _, stats_a = _solve_windows(
+        problem.frame_function("body"), base[:, free], jnp.zeros((0,), dtype), problem.data(base),
+        problem.constants(betas), problem.smooth_weights("body"), config.smooth_joints_weight, config,
+        config.init_iterations, progress, "start")
+    base[:, free] = x
     timings["stage_body_3d_s"] = time.perf_counter() - t0
 
-    # --- stage 2: everything against the 2D detections in all views, shared betas, temporal smoothness
     t0 = time.perf_counter()
-    fields = ["global_orient", "transl", "body_pose"]
-    if config.fit_hands:
-        fields += ["left_hand_pose", "right_hand_pose"]
-    if config.fit_face:
-        fields += ["jaw_pose", "expression"]
-    free_b = _indices(layout, tuple(fields))
-    fn_b = frame_function(layout, free_b, "2d", config.robust_loss, config.robust_scale_px)
+    free = np.asarray(problem.free("full"))
     fit_betas = config.fit_shape and model.num_betas > 0
     single_window = num_frames <= config.window
     if fit_betas and not single_window:
-        # one shape for the whole sequence: solve it on evenly spread frames first, then keep it fixed
-        sample = np.linspace(0, num_frames - 1, min(config.window, num_frames)).round().astype(int)
-        sample_data = jax.tree_util.tree_map(lambda a: a[sample], frame_data(base_vector))
-        _, betas_j, _ = solve_sequence(fn_b, jnp.asarray(base_vector[sample][:, np.asarray(free_b)]),
-                                       jnp.asarray(betas, dtype), sample_data, constants_for(True, betas),
-                                       jnp.zeros(len(free_b), dtype), 0.0, iterations=config.iterations,
+        # one shape for the whole sequence: solve it on evenly spread frames, then keep it fixed
+        sample = np.linspace(0, num_frames - 1, config.window).round().astype(int)
+        sample_data = jax.tree_util.tree_map(lambda a: a[sample], problem.data(base))
+        _, betas_j, _ = solve_sequence(problem.frame_function("full"), jnp.asarray(base[sample][:, free], dtype),
+                                       jnp.asarray(betas, dtype), sample_data, problem.constants(betas),
+                                       jnp.zeros(len(free), dtype), 0.0, iterations=config.iterations,
                                        cg_iterations=config.cg_iterations)
         betas = np.asarray(betas_j)
     s0 = jnp.asarray(betas, dtype) if (fit_betas and single_window) else jnp.zeros((0,), dtype)
-    x_b, s_b, stats_b = _solve_windows(
-        fn_b, base_vector[:, np.asarray(free_b)], s0, frame_data(base_vector), constants_for(fit_betas, betas),
-        jnp.asarray(_smooth_weights(layout, config, free_b), dtype), config.smooth_joints_weight, config,
-        config.iterations, progress, "fit")
-    base_vector[:, np.asarray(free_b)] = x_b
-    if s_b.shape[0]:
-        betas = np.asarray(s_b)
+    x, s, stats_b = _solve_windows(
+        problem.frame_function("full"), base[:, free], s0, problem.data(base), problem.constants(betas),
+        problem.smooth_weights("full"), config.smooth_joints_weight, config, config.iterations, progress, "fit")
+    base[:, free] = x
+    if s.shape[0]:
+        betas = np.asarray(s)
     timings["stage_full_2d_s"] = time.perf_counter() - t0
 
-    # --- outputs
-    values = layout.unpack(jnp.asarray(base_vector, dtype))
-    params = BodyParams(betas=jnp.broadcast_to(jnp.asarray(betas, dtype), (num_frames, model.num_betas)), **values)
-    constants = constants_for(False, betas)
+    params = problem.params(base, betas)
+    constants = problem.constants(betas)
     keypoints_3d, joints = jax.jit(jax.vmap(lambda p: model_keypoints(constants, p)))(params)
-    error = _reprojection_error(cameras, np.asarray(keypoints_3d)[:, :33], stacked[:, :, :33],
+    error = _reprojection_error(problem.cameras, np.asarray(keypoints_3d)[:, :33], problem.stacked[:, :, :33],
                                 config.body_confidence_threshold)
     timings["total_s"] = time.perf_counter() - t_start
     stats = {
         "timings": timings,
-        "cost_initial": float(stats_b[0].initial_cost),
-        "cost_final": float(sum(float(s.cost) for s in stats_b)),
+        "cost_initial": float(sum(float(st.initial_cost) for st in stats_b)),
+        "cost_final": float(sum(float(st.cost) for st in stats_b)),
         "iterations": int(config.iterations),
-        "accepted_steps": [int(s.accepted) for s in stats_b],
+        "accepted_steps": [int(st.accepted) for st in stats_b],
         "windows": len(stats_b),
-        "cost_history": [np.asarray(s.cost_history).tolist() for s in stats_b],
-        "stage_body_3d_cost": float(sum(float(s.cost) for s in stats_a)),
+        "cost_history": [np.asarray(st.cost_history).tolist() for st in stats_b],
+        "stage_body_3d_cost": float(sum(float(st.cost) for st in stats_a)),
     }
     return FitResult(
         params=params, betas=np.asarray(betas), joints=np.asarray(joints), reprojection_error_px=error,
-        interpolated=~placed, swapped=swapped, camera_names=tuple(cameras.names), fps=float(keypoints.fps),
-        model_name=model.name, model_sha256=model.sha256, stats=stats,
+        interpolated=~problem.placed, swapped=problem.swapped, camera_names=tuple(problem.cameras.names),
+        fps=problem.fps, model_name=model.name, model_sha256=model.sha256, stats=stats,
     )
 
 

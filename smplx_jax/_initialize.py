@@ -32,6 +32,8 @@ SWAP_RATIO = 0.6
 SWAP_MIN_ERROR = 0.08
 """... and the unswapped error exceeds this fraction of the subject's height in pixels (a real swap is large)."""
 SWAP_MEDIAN_FRAMES = 5
+SWAP_MIN_FRAMES = 5
+"""Swaps come in stretches: shorter flagged runs are taken as noise."""
 _project_jit = jax.jit(project)
 
 
@@ -55,8 +57,10 @@ def detect_swaps(cameras: Cameras, body: np.ndarray, *, min_views: int = 3) -> n
     """Find view-frames whose body left/right labels are swapped.
 
     Each view is compared with the triangulation of the other views: when mirroring its labels cuts its reprojection
-    error well below the original one, and the original error is large for the subject's size, the view-frame is
-    swapped. Decisions are median-filtered over time (swaps come in stretches).
+    error well below the original one, and the original error is large for the subject's size, it is a candidate.
+    Greedily, frame by frame, the clearest candidate is repaired first and the others are judged again (a swapped
+    view corrupts the triangulation that the other views are judged by). Decisions are then median-filtered over
+    time and runs shorter than ``SWAP_MIN_FRAMES`` dropped (swaps come in stretches).
 
     Args:
         cameras: C cameras.
@@ -68,18 +72,29 @@ def detect_swaps(cameras: Cameras, body: np.ndarray, *, min_views: int = 3) -> n
     swapped = np.zeros((num_cameras, num_frames), bool)
     if num_cameras < min_views:
         return swapped
+    seen = body[..., 2] > 0.5
+    ys = np.where(seen, body[..., 1], 0.0)
+    height = np.where(seen.any(-1), np.max(np.where(seen, ys, -np.inf), -1) - np.min(np.where(seen, ys, np.inf), -1),
+                      np.inf)  # (C, F) subject height in pixels
+    current = body.copy()
+    for _ in range(num_cameras - 1):
+        ratio = np.full((num_cameras, num_frames), np.inf)
+        for view in range(num_cameras):
+            others = [c for c in range(num_cameras) if c != view]
+            tri = triangulate(cameras.select([cameras.names[c] for c in others]), current[others], min_confidence=0.5)
+            camera = cameras.select([cameras.names[view]])
+            plain = _view_error(camera, tri.points, current[view])
+            mirrored = _view_error(camera, tri.points, current[view][:, BODY_SWAP])
+            candidate = (mirrored < SWAP_RATIO * plain) & (plain > SWAP_MIN_ERROR * height[view]) & ~swapped[view]
+            ratio[view] = np.where(candidate, mirrored / plain, np.inf)
+        best = np.argmin(ratio, axis=0)
+        frames = np.flatnonzero(np.isfinite(ratio[best, np.arange(num_frames)]))
+        if not len(frames):
+            break
+        swapped[best[frames], frames] = True
+        current[best[frames], frames] = current[best[frames], frames][:, BODY_SWAP]
     for view in range(num_cameras):
-        others = [c for c in range(num_cameras) if c != view]
-        tri = triangulate(cameras.select([cameras.names[c] for c in others]), body[others], min_confidence=0.5)
-        camera = cameras.select([cameras.names[view]])
-        plain = _view_error(camera, tri.points, body[view])
-        mirrored = _view_error(camera, tri.points, body[view][:, BODY_SWAP])
-        seen = body[view, :, :, 2] > 0.5
-        ys = np.where(seen, body[view, :, :, 1], np.nan)
-        with np.errstate(all="ignore"):
-            height = np.nanmax(ys, axis=1) - np.nanmin(ys, axis=1)
-        decision = (mirrored < SWAP_RATIO * plain) & (plain > SWAP_MIN_ERROR * np.nan_to_num(height, nan=np.inf))
-        swapped[view] = _median_filter(decision, SWAP_MEDIAN_FRAMES)
+        swapped[view] = _drop_short_runs(_median_filter(swapped[view], SWAP_MEDIAN_FRAMES), SWAP_MIN_FRAMES)
     return swapped
 
 
@@ -87,6 +102,19 @@ def _median_filter(flags: np.ndarray, width: int) -> np.ndarray:
     padded = np.pad(flags.astype(np.int32), width // 2, mode="edge")
     windows = np.lib.stride_tricks.sliding_window_view(padded, width)
     return windows.sum(-1) > width // 2
+
+
+def _drop_short_runs(flags: np.ndarray, length: int) -> np.ndarray:
+    out = flags.copy()
+    start = None
+    for f, flag in enumerate(np.append(flags, False)):
+        if flag and start is None:
+            start = f
+        elif not flag and start is not None:
+            if f - start < length:
+                out[start:f] = False
+            start = None
+    return out
 
 
 def repair_swaps(parts: dict[str, np.ndarray], swapped: np.ndarray) -> dict[str, np.ndarray]:
@@ -124,9 +152,12 @@ def fit_shape_to_bones(points_model: PointModel, body_fn, template: BodyParams, 
     num_betas = template.betas.shape[-1]
     if not known.any() or num_betas == 0:
         return np.zeros(num_betas)
-    target = jnp.asarray(np.where(known, target, 0.0), template.betas.dtype)
-    mask = jnp.asarray(known, template.betas.dtype)
-    betas = _solve_bone_lengths(points_model, body_fn, template, target, mask, jnp.asarray(reg, target.dtype))
+    # float64 when enabled: optimistix promotes its damping to float64 then, and float32 inputs would not match
+    dtype = jnp.float64 if jax.config.jax_enable_x64 else template.betas.dtype
+    template = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), template)
+    target = jnp.asarray(np.where(known, target, 0.0), dtype)
+    mask = jnp.asarray(known, dtype)
+    betas = _solve_bone_lengths(points_model, body_fn, template, target, mask, jnp.asarray(reg, dtype))
     return np.asarray(betas)
 
 

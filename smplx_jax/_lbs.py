@@ -166,7 +166,8 @@ def forward(model: SMPLXModel, params: BodyParams) -> BodyOutput:
     v_shaped = jnp.broadcast_to(model.v_template, offsets.shape) + offsets
     rest_joints = jnp.einsum("jv,...vc->...jc", model.J_regressor, v_shaped)
     rotations = rodrigues(full_pose(model, params))
-    v_posed = v_shaped + jnp.einsum("...p,vcp->...vc", pose_features(rotations), model.posedirs)
+    pose_offsets = (pose_features(rotations) @ model.posedirs).reshape(v_shaped.shape)
+    v_posed = v_shaped + pose_offsets
     joints, skin_r, skin_t = rigid_transforms(rotations, rest_joints, model.parents)
     vertices = skin(model.weights, skin_r, skin_t, v_posed)
     extra = vertices[..., np.asarray(model.extra_vertex_ids), :]
@@ -221,7 +222,8 @@ def select_points(model: SMPLXModel, vertex_ids: tuple[int, ...] | np.ndarray = 
     rows_points = inverse[extra.size + lmk_ids.size :]
     directions = jnp.concatenate([model.shapedirs, model.exprdirs], axis=-1)
     weights = model.weights[needed]
-    posedirs = model.posedirs[needed]
+    # (486, V*3) -> the chosen vertices' (N, 3, 486)
+    posedirs = jnp.transpose(model.posedirs.reshape(_tables.NUM_POSE_BASIS, model.num_vertices, 3)[:, needed], (1, 2, 0))
     if isinstance(weights, jax.core.Tracer):  # traced model: keep everything dense
         weight_joints = jnp.broadcast_to(jnp.arange(weights.shape[1]), weights.shape)
         weight_values = weights

@@ -35,8 +35,9 @@ class SMPLXModel(eqx.Module):
     """Shape blend shapes (identity)."""
     exprdirs: Float[Array, "V 3 E"]
     """Expression blend shapes."""
-    posedirs: Float[Array, "V 3 486"]
-    """Pose-corrective blend shapes, driven by (R_j - I) of joints 1..54, flattened row-major."""
+    posedirs: Float[Array, "486 V*3"]
+    """Pose-corrective blend shapes, driven by (R_j - I) of joints 1..54 (rows), over vertex-major xyz (columns):
+    the reference package's layout, a plain matrix product at any batch size."""
     J_regressor: Float[Array, "55 V"]
     """Rest joints as linear combinations of the shaped template's vertices."""
     weights: Float[Array, "V 55"]
@@ -309,7 +310,7 @@ def load_model(
         v_template=as_float(v_template),
         shapedirs=as_float(shapedirs_all[:, :, :num_betas]),
         exprdirs=as_float(shapedirs_all[:, :, shape_dim : shape_dim + num_expression]),
-        posedirs=as_float(posedirs),
+        posedirs=as_float(posedirs.reshape(num_vertices * 3, _tables.NUM_POSE_BASIS).T),
         J_regressor=as_float(j_regressor),
         weights=as_float(weights),
         faces=jnp.asarray(faces, dtype=jnp.int32),

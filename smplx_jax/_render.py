@@ -63,7 +63,7 @@ def camera_points(vertices: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndar
 
 def project_vertices(vertices, K, dist, R, t) -> tuple[np.ndarray, np.ndarray]:
     """Project world points (V, 3) with OpenCV's camera model; returns pixels (V, 2) and depth (V,) in metres."""
-    vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    vertices = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).reshape(-1, 3))
     depth = camera_points(vertices, R, t)[:, 2]
     rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64))
     pixels, _ = cv2.projectPoints(

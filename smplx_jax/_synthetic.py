@@ -375,7 +375,8 @@ def _pose_np(model: SMPLXModel, params: dict[str, np.ndarray], ids: np.ndarray) 
                            params["leye_pose"][:, None], params["reye_pose"][:, None], *hands], axis=1)
     rotations = _rodrigues_np(full)  # (F, 55, 3, 3)
     features = (rotations[:, 1:] - np.eye(3)).reshape(num, _tables.NUM_POSE_BASIS)
-    v_posed = v_shaped + _einsum("fp,ncp->fnc", features, arr(model.posedirs, needed))
+    posedirs = np.asarray(model.posedirs).reshape(486, model.num_vertices, 3)[:, needed].astype(np.float64)
+    v_posed = v_shaped + _einsum("fp,pnc->fnc", features, posedirs)
 
     parents = model.parents
     global_r = np.empty_like(rotations)

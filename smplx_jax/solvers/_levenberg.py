@@ -74,10 +74,19 @@ class _Linearisation(NamedTuple):
     js: Array  # (F, R, S)
     gx: Array  # (F, G, P)
     gs: Array  # (F, G, S)
+    h_diag: Array  # (F, P) diagonal Gauss-Newton terms (elementwise residuals such as priors)
+    g_diag: Array  # (F, P)
+    hs_diag: Array  # (F, S)
+    gs_diag: Array  # (F, S)
 
 
 def _linearise(frame_fn: FrameFunction, x, s, data, constants) -> _Linearisation:
+    """Residuals and Jacobians of every frame: the function's own ``linearize`` when it has one (analytic), else
+    forward-mode automatic differentiation (P + S JVPs, shared by all frames)."""
     num_p = x.shape[-1]
+    if getattr(frame_fn, "analytic", False):
+        out = jax.vmap(lambda x_f, d_f: frame_fn.linearize(x_f, s, d_f, constants))(x, data)
+        return _Linearisation(*out)
 
     def per_frame(x_f, data_f):
         def stacked(z):
@@ -89,7 +98,9 @@ def _linearise(frame_fn: FrameFunction, x, s, data, constants) -> _Linearisation
         return r, g, jr, jg
 
     r, g, jr, jg = jax.vmap(per_frame)(x, data)
-    return _Linearisation(r, g, jr[..., :num_p], jr[..., num_p:], jg[..., :num_p], jg[..., num_p:])
+    zeros_x, zeros_s = jnp.zeros_like(x), jnp.zeros((x.shape[0], s.shape[0]), x.dtype)
+    return _Linearisation(r, g, jr[..., :num_p], jr[..., num_p:], jg[..., :num_p], jg[..., num_p:],
+                          zeros_x, zeros_x, zeros_s, zeros_s)
 
 
 def _cost(frame_fn: FrameFunction, x, s, data, constants, pose_weight, feature_weight):
@@ -107,11 +118,11 @@ def _solve_step(lin: _Linearisation, x, pose_weight, feature_weight, damping, cg
     coupled = num_frames >= 3
     jx, js, gx, gs = lin.jx, lin.js, lin.gx, lin.gs
     # Per-frame Gauss-Newton blocks. a: (F,P,P), b: (F,P,S), c: (S,S)
-    a = jnp.einsum("frp,frq->fpq", jx, jx)
+    a = jnp.einsum("frp,frq->fpq", jx, jx) + jax.vmap(jnp.diag)(lin.h_diag)
     b = jnp.einsum("frp,frs->fps", jx, js)
-    c = jnp.einsum("frs,frt->st", js, js)
-    grad_x = jnp.einsum("frp,fr->fp", jx, lin.r)
-    grad_s = jnp.einsum("frs,fr->s", js, lin.r)
+    c = jnp.einsum("frs,frt->st", js, js) + jnp.diag(jnp.sum(lin.hs_diag, axis=0))
+    grad_x = jnp.einsum("frp,fr->fp", jx, lin.r) + lin.g_diag
+    grad_s = jnp.einsum("frs,fr->s", js, lin.r) + jnp.sum(lin.gs_diag, axis=0)
     # Diagonal weight of the temporal terms on each frame: D2^T D2 has 1, 5, 6, ..., 6, 5, 1 on its diagonal.
     if coupled:
         diag_count = _second_difference_gram_diagonal(num_frames, x.dtype)
@@ -149,7 +160,8 @@ def _solve_step(lin: _Linearisation, x, pose_weight, feature_weight, damping, cg
     frame_solve = jax.vmap(lambda l, v: jax.scipy.linalg.cho_solve((l, True), v))
     num_s = block_s.shape[0]
     if num_s:
-        w_shared = frame_solve(chol_x, b)  # (F, P, S): (A_f + D)^-1 B_f
+        # (F, P, S): (A_f + D)^-1 B_f, one right-hand side at a time (XLA's CPU triangular solve is slow with many)
+        w_shared = jax.vmap(frame_solve, in_axes=(None, -1), out_axes=-1)(chol_x, b)
         schur = block_s + jnp.diag(damp_s) - jnp.einsum("fps,fpt->st", b, w_shared)
         chol_s = jnp.linalg.cholesky(schur)
 
@@ -248,3 +260,10 @@ def solve_sequence(
     stats = SolverStats(cost=cost, initial_cost=cost0, iterations=jnp.asarray(iterations), accepted=accepted,
                         cost_history=history)
     return x, s, stats
+
+
+@functools.partial(jax.jit, static_argnames=("frame_fn",))
+def sequence_cost(frame_fn: FrameFunction, x: Float[Array, "F P"], s: Float[Array, "S"], data: Any, constants: Any,
+                  pose_weight: Float[Array, "P"], feature_weight: float) -> Array:
+    """The cost that :func:`solve_sequence` minimises, at (x, s): for baselines and checks on the same objective."""
+    return _cost(frame_fn, x, s, data, constants, jnp.asarray(pose_weight, x.dtype), jnp.asarray(feature_weight, x.dtype))

@@ -1,0 +1,122 @@
+"""`smplx-jax run`: detection, fitting and overlays in one go (videos + calibration -> fit.npz, overlay.mp4)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+HELP = "Detect, fit and draw overlays in one go: videos + calibration -> DIR/keypoints.npz, fit.npz, overlay.mp4."
+
+DETECTIONS_META = "keypoints.json"
+"""Next to DIR/keypoints.npz: the videos and frame range it was detected from (a rerun with the same reuses it)."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from smplx_jax.commands.fit import add_fit_options
+
+    parser.add_argument("--calib", required=True, type=Path,
+                        help="calibration (our JSON, Pose2Sim TOML, EasyMocap folder, Qualisys .qca.txt)")
+    parser.add_argument("--videos", required=True, nargs="+", type=Path, metavar="VIDEO",
+                        help="synchronized videos, one per camera (camera name = file name without suffix)")
+    parser.add_argument("--out", required=True, type=Path, help="output folder (created if needed)")
+    parser.add_argument("--frames", default=None, metavar="A:B", help="video frames A..B-1 (either end optional)")
+    parser.add_argument("--by-order", action="store_true",
+                        help="pair videos with calibration cameras by position, not by name")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="detection processes (default one per core, at most one per view)")
+    parser.add_argument("--no-video", action="store_true", help="skip the overlay video and still")
+    add_fit_options(parser)
+
+
+def detect_cached(videos: list[Path], out: Path, *, frames, quiet: bool, command: str, workers: int | None = None):
+    """Keypoints of `videos` in `out`/keypoints.npz: reused when it was detected from the same videos and frames,
+    else detected now (an interrupted detection resumes)."""
+    from smplx_jax.detect import detect_videos
+    from smplx_jax.io import load_keypoints
+
+    path, meta_path = out / "keypoints.npz", out / DETECTIONS_META
+    meta = {"videos": [str(video.resolve()) for video in videos],
+            "sizes": [video.stat().st_size for video in videos], "frames": list(frames)}
+    if path.is_file() and meta_path.is_file():
+        try:
+            same = json.loads(meta_path.read_text()) == meta
+        except (OSError, ValueError):
+            same = False
+        if same:
+            print(f"smplx-jax {command}: using the detections cached in {path} (delete it to detect again)",
+                  file=sys.stderr)
+            return load_keypoints(path)
+    summary = detect_videos(videos, path, frames=tuple(frames), workers=workers, show_progress=not quiet)
+    from smplx_jax.io import atomic_write
+
+    with atomic_write(meta_path) as temp:
+        temp.write_text(json.dumps(meta, indent=2) + "\n")
+    print(f"detected {summary.keypoints.num_cameras} views x {summary.keypoints.num_frames} frames "
+          f"({summary.images_per_second:.1f} images/s) -> {path}", file=sys.stderr)
+    return summary.keypoints
+
+
+def _check_pairing(cameras, names: list[str], by_order: bool) -> None:
+    """Fail before detection when the videos cannot be paired with the calibration."""
+    if by_order:
+        if len(cameras.names) != len(names):
+            raise ValueError(f"--by-order: the calibration has {len(cameras.names)} cameras {list(cameras.names)}, "
+                             f"--videos {len(names)} {names}; expected the same number")
+        return
+    missing = [name for name in names if name not in cameras.names]
+    if missing:
+        raise ValueError(f"videos {missing} (camera name = file name without suffix) are not in the calibration, "
+                         f"which has {list(cameras.names)}; rename them, or pass --by-order to pair by position")
+
+
+def run(args: argparse.Namespace) -> int:
+    import smplx_jax
+    from smplx_jax.commands import render
+    from smplx_jax.commands.fit import (as_dtype, enable_compilation_cache, fit_cameras, fit_config, parts_text,
+                                        run_fit, summary, write_outputs)
+    from smplx_jax.detect import parse_frame_range
+    from smplx_jax.io import load_cameras
+
+    config = fit_config(args)
+    for video in args.videos:
+        if not video.is_file():
+            raise FileNotFoundError(f"--videos: {video} does not exist")
+    names = [video.stem for video in args.videos]
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise ValueError(f"--videos: camera names {repeated} repeat; expected one video per camera")
+    if len(names) < 2:
+        raise ValueError(f"--videos: {len(names)} video given; expected at least two views")
+    if args.out.exists() and not args.out.is_dir():
+        raise ValueError(f"--out {args.out}: is a file; expected a folder")
+    frames = parse_frame_range(args.frames)
+    cameras = load_cameras(args.calib)
+    _check_pairing(cameras, names, args.by_order)
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    keypoints = detect_cached(list(args.videos), args.out, frames=frames, quiet=args.quiet, command="run",
+                              workers=args.workers)
+    cameras = fit_cameras(cameras, keypoints, by_order=args.by_order, command="run")
+    enable_compilation_cache()
+    model = smplx_jax.load_model(args.model)
+    cameras = as_dtype(cameras, model.dtype)
+    result, seconds = run_fit(model, cameras, keypoints, config, quiet=args.quiet)
+    start = frames[0] or 0
+    written = write_outputs(args.out, result, model, cameras, frame_start=start, glb=args.glb)
+    print(summary(result, seconds, parts=parts_text(config)))
+    written.insert(0, args.out / "keypoints.npz")
+    print("wrote " + ", ".join(str(path) for path in written))
+    if args.no_video:
+        return 0
+    argv = ["--fit", str(args.out / "fit.npz"), "--calib", str(args.out / "calibration.json"),
+            "--videos", *map(str, args.videos), "--out", str(args.out / "overlay.mp4"),
+            "--png", str(args.out / "overlay.png"), "--start", str(start)]
+    if start == 0:  # render indexes detections by video frame; ours start at the range's first frame
+        argv += ["--keypoints", str(args.out / "keypoints.npz")]
+    if args.model is not None:
+        argv += ["--model", str(args.model)]
+    parser = argparse.ArgumentParser(prog="smplx-jax render")
+    render.add_arguments(parser)
+    return render.run(parser.parse_args(argv))
