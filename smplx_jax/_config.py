@@ -66,7 +66,7 @@ class FitConfig:
     """Levenberg-Marquardt iterations of the staged start (global placement and body against the 3D skeleton)."""
     iterations: int = 12
     """Levenberg-Marquardt iterations of the full joint solve."""
-    cg_iterations: int = 40
+    cg_iterations: int = 15
     """Preconditioned conjugate-gradient iterations per LM step when frames are coupled."""
     fit_hands: bool = True
     """Fit finger poses to the hand landmarks."""

@@ -398,7 +398,7 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints, config: FitConfig | None
 
     params = problem.params(base, betas)
     constants = problem.constants(betas)
-    keypoints_3d, joints = jax.jit(jax.vmap(lambda p: model_keypoints(constants, p)))(params)
+    keypoints_3d, joints = _all_keypoints(constants, params)
     error = _reprojection_error(problem.cameras, np.asarray(keypoints_3d)[:, :33], problem.stacked[:, :, :33],
                                 config.body_confidence_threshold)
     timings["total_s"] = time.perf_counter() - t_start
@@ -417,6 +417,12 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints, config: FitConfig | None
         interpolated=~problem.placed, swapped=problem.swapped, camera_names=tuple(problem.cameras.names),
         fps=problem.fps, model_name=model.name, model_sha256=model.sha256, stats=stats,
     )
+
+
+@jax.jit
+def _all_keypoints(constants: FrameConstants, params: BodyParams):
+    """Fitted keypoints (F, K, 3) and the 127 joints (F, 127, 3) of every frame."""
+    return jax.vmap(model_keypoints, in_axes=(None, 0))(constants, params)
 
 
 def _reprojection_error(cameras: Cameras, body_3d: np.ndarray, body_2d: np.ndarray, threshold: float) -> np.ndarray:

@@ -29,10 +29,14 @@ BONES = np.array([(11, 13), (13, 15), (12, 14), (14, 16), (23, 25), (25, 27), (2
 """Landmark pairs whose distances fix the body shape: arms, legs, shoulder and hip width, torso sides, heels."""
 SWAP_RATIO = 0.6
 """A view-frame counts as swapped when the swapped labels reproject at most this fraction of the error."""
-SWAP_MIN_ERROR = 0.08
+SWAP_MIN_ERROR = 0.03
 """... and the unswapped error exceeds this fraction of the subject's height in pixels (a real swap is large)."""
-SWAP_MEDIAN_FRAMES = 5
-SWAP_MIN_FRAMES = 5
+SWAP_GAP_FRAMES = 6
+"""Unflagged frames this close to a flagged stretch join it when mirroring still lowers their error."""
+SWAP_MIN_FRAMES = 3
+"""Swaps come in stretches: shorter flagged runs are taken as noise."""
+SWAP_ROUNDS = 2
+"""Greedy rounds: the clearest swapped view of each frame is repaired first, then the others are judged again."""
 """Swaps come in stretches: shorter flagged runs are taken as noise."""
 _project_jit = jax.jit(project)
 
@@ -59,8 +63,8 @@ def detect_swaps(cameras: Cameras, body: np.ndarray, *, min_views: int = 3) -> n
     Each view is compared with the triangulation of the other views: when mirroring its labels cuts its reprojection
     error well below the original one, and the original error is large for the subject's size, it is a candidate.
     Greedily, frame by frame, the clearest candidate is repaired first and the others are judged again (a swapped
-    view corrupts the triangulation that the other views are judged by). Decisions are then median-filtered over
-    time and runs shorter than ``SWAP_MIN_FRAMES`` dropped (swaps come in stretches).
+    view corrupts the reference that the other views are judged by). Decisions are then cleaned over
+    time: short gaps are filled where mirroring still helps, runs shorter than ``SWAP_MIN_FRAMES`` dropped.
 
     Args:
         cameras: C cameras.
@@ -77,9 +81,11 @@ def detect_swaps(cameras: Cameras, body: np.ndarray, *, min_views: int = 3) -> n
     height = np.where(seen.any(-1), np.max(np.where(seen, ys, -np.inf), -1) - np.min(np.where(seen, ys, np.inf), -1),
                       np.inf)  # (C, F) subject height in pixels
     current = body.copy()
-    for _ in range(num_cameras - 1):
+    weak = np.full((num_cameras, num_frames), np.inf)  # mirrored / plain error of the first round, per view-frame
+    for round_index in range(SWAP_ROUNDS):
         ratio = np.full((num_cameras, num_frames), np.inf)
         for view in range(num_cameras):
+            # judged against the other views only (a swapped view would pull its own reference towards itself)
             others = [c for c in range(num_cameras) if c != view]
             tri = triangulate(cameras.select([cameras.names[c] for c in others]), current[others], min_confidence=0.5)
             camera = cameras.select([cameras.names[view]])
@@ -87,6 +93,8 @@ def detect_swaps(cameras: Cameras, body: np.ndarray, *, min_views: int = 3) -> n
             mirrored = _view_error(camera, tri.points, current[view][:, BODY_SWAP])
             candidate = (mirrored < SWAP_RATIO * plain) & (plain > SWAP_MIN_ERROR * height[view]) & ~swapped[view]
             ratio[view] = np.where(candidate, mirrored / plain, np.inf)
+            if round_index == 0:
+                weak[view] = np.where(np.isfinite(plain) & np.isfinite(mirrored), mirrored / plain, np.inf)
         best = np.argmin(ratio, axis=0)
         frames = np.flatnonzero(np.isfinite(ratio[best, np.arange(num_frames)]))
         if not len(frames):
@@ -94,14 +102,23 @@ def detect_swaps(cameras: Cameras, body: np.ndarray, *, min_views: int = 3) -> n
         swapped[best[frames], frames] = True
         current[best[frames], frames] = current[best[frames], frames][:, BODY_SWAP]
     for view in range(num_cameras):
-        swapped[view] = _drop_short_runs(_median_filter(swapped[view], SWAP_MEDIAN_FRAMES), SWAP_MIN_FRAMES)
+        # a side-on pose makes some frames of a swapped stretch ambiguous: fill short gaps where mirrored is still
+        # better, then drop isolated flags
+        filled = _fill_gaps(swapped[view], weak[view] < 1.0, SWAP_GAP_FRAMES)
+        swapped[view] = _drop_short_runs(filled, SWAP_MIN_FRAMES)
     return swapped
 
 
-def _median_filter(flags: np.ndarray, width: int) -> np.ndarray:
-    padded = np.pad(flags.astype(np.int32), width // 2, mode="edge")
-    windows = np.lib.stride_tricks.sliding_window_view(padded, width)
-    return windows.sum(-1) > width // 2
+def _fill_gaps(flags: np.ndarray, allowed: np.ndarray, length: int) -> np.ndarray:
+    """Set unflagged stretches of at most ``length`` frames next to flagged ones, where ``allowed``."""
+    out = flags.copy()
+    flagged = np.flatnonzero(flags)
+    if not len(flagged):
+        return out
+    for f in range(len(flags)):
+        if not flags[f] and allowed[f] and np.min(np.abs(flagged - f)) <= length:
+            out[f] = True
+    return out
 
 
 def _drop_short_runs(flags: np.ndarray, length: int) -> np.ndarray:
@@ -134,7 +151,7 @@ def body_landmarks_rest(points_model: PointModel, body_fn, betas: jax.Array, tem
 
 
 def fit_shape_to_bones(points_model: PointModel, body_fn, template: BodyParams, points: np.ndarray,
-                       *, reg: float = 0.02) -> np.ndarray:
+                       *, reg: float = 1e-4) -> np.ndarray:
     """Betas whose rest-pose bone lengths match the median triangulated ones (optimistix Levenberg-Marquardt).
 
     Args:
@@ -213,7 +230,7 @@ def place_globally(rest_body: np.ndarray, pelvis: np.ndarray, points: np.ndarray
         rotations[f] = rotation
         transl[f] = offset - pelvis + rotation @ pelvis
         placed[f] = True
-    orient = np.asarray(matrix_to_axis_angle(jnp.asarray(rotations)), np.float64)
+    orient = np.array(matrix_to_axis_angle(jnp.asarray(rotations)), np.float64)  # a writable copy
     if placed.any() and not placed.all():
         frames = np.arange(num_frames)
         nearest = np.array([frames[placed][np.argmin(np.abs(frames[placed] - f))] for f in frames])

@@ -1,0 +1,205 @@
+"""The start of a fit: Procrustes, global placement, left/right swap detection and repair, shape from bone lengths.
+
+References: rotations from OpenCV's Rodrigues, the synthetic generator's own record of where it swapped labels
+(``SyntheticSequence.swapped``) and a sequence generated without the swap, and the ground-truth betas.
+"""
+
+from __future__ import annotations
+
+import cv2
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import smplx_jax
+from smplx_jax._initialize import (
+    BONES,
+    TORSO,
+    body_landmarks_rest,
+    detect_swaps,
+    fit_shape_to_bones,
+    place_globally,
+    procrustes,
+    repair_swaps,
+)
+from smplx_jax._mediapipe import LandmarkSelector, keypoint_map
+from smplx_jax._mediapipe_map import KIND_POINT
+from smplx_jax._synthetic import synthetic_sequence
+
+RIGID_TOL = 1e-9
+"""Procrustes and placement on exact data (float64)."""
+NUM_FRAMES = 40
+SEED = 3
+SWAP_VIEW = 1
+MAX_MISSED_SWAP_FRAMES = 2
+"""The median filter may trim a frame at each end of a swapped stretch."""
+MAX_FALSE_SWAP_FRAMES = 0
+BONE_IMPROVEMENT = 0.5
+"""The fitted shape's bone-length error is at most this fraction of the mean shape's."""
+BONE_TOL_M = 0.01
+"""Mean bone-length error after the fit, metres (triangulated from 2.5 px detections)."""
+PARTS = ("body", "left_hand", "right_hand")
+
+
+def rotation(rvec) -> np.ndarray:
+    matrix, _ = cv2.Rodrigues(np.asarray(rvec, np.float64))
+    return matrix
+
+
+@pytest.fixture(scope="module")
+def model():
+    return smplx_jax.load_model(dtype=jnp.float64)
+
+
+@pytest.fixture(scope="module")
+def swapped_sequence(model):
+    """The issue's corruptions (2.5 px noise, 5% outliers, hand dropout) and view 1 swapped for 20 frames."""
+    return synthetic_sequence(model, num_cameras=4, num_frames=NUM_FRAMES, swap_view=SWAP_VIEW, swap_frames=20,
+                              seed=SEED)
+
+
+@pytest.fixture(scope="module")
+def clean_sequence(model):
+    """The same sequence (same seed: same motion, cameras, noise and outliers) without the swap."""
+    return synthetic_sequence(model, num_cameras=4, num_frames=NUM_FRAMES, swap_view=None, seed=SEED)
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Procrustes and placement
+
+
+def test_procrustes_recovers_rotation_and_translation():
+    rng = np.random.default_rng(SEED)
+    source = rng.normal(size=(9, 3))
+    true_rotation = rotation([0.4, -2.1, 0.7])
+    true_offset = np.array([0.3, -1.2, 0.9])
+    target = source @ true_rotation.T + true_offset
+    weights = rng.uniform(0.2, 1.0, 9)
+    weights[4] = 0.0
+    target[4] += 5.0  # a point with no weight may be anywhere
+    found_rotation, found_offset = procrustes(source, target, weights)
+    np.testing.assert_allclose(found_rotation, true_rotation, atol=RIGID_TOL, err_msg="rotation")
+    np.testing.assert_allclose(found_offset, true_offset, atol=RIGID_TOL, err_msg="translation")
+
+
+def test_procrustes_returns_a_rotation_for_mirrored_data():
+    """A mirror image is not a rotation: the result must still have det = +1 (Kabsch's reflection guard)."""
+    rng = np.random.default_rng(SEED + 1)
+    source = rng.normal(size=(6, 3))
+    found_rotation, _ = procrustes(source, source * np.array([-1.0, 1.0, 1.0]), np.ones(6))
+    assert np.linalg.det(found_rotation) == pytest.approx(1.0, abs=RIGID_TOL)
+    np.testing.assert_allclose(found_rotation @ found_rotation.T, np.eye(3), atol=RIGID_TOL)
+
+
+def test_place_globally_recovers_pose_and_interpolates_unseen_frames():
+    rng = np.random.default_rng(SEED + 2)
+    rest = rng.normal(scale=0.3, size=(33, 3))
+    pelvis = np.array([0.0, 0.1, 0.02])
+    rvecs = np.array([[0.1, 0.2, 0.3], [0.2, 0.2, 0.3], [0.3, 0.25, 0.3], [0.4, 0.3, 0.3]])
+    transl = np.array([[0.0, 0.0, 1.0], [0.1, 0.0, 1.0], [0.2, 0.0, 1.0], [0.3, 0.0, 1.0]])
+    # posed = R (p - J0) + J0 + transl
+    points = np.stack([(rest - pelvis) @ rotation(r).T + pelvis + t for r, t in zip(rvecs, transl)])
+    points[2, TORSO[:2]] = np.nan  # frame 2: two torso points left, not enough
+    orient, found_transl, placed = place_globally(rest, pelvis, points, np.ones((4, 33)))
+    np.testing.assert_array_equal(placed, [True, True, False, True])
+    for f in (0, 1, 3):
+        np.testing.assert_allclose(orient[f], rvecs[f], atol=1e-7, err_msg=f"global_orient of frame {f}")
+        np.testing.assert_allclose(found_transl[f], transl[f], atol=1e-7, err_msg=f"transl of frame {f}")
+    np.testing.assert_allclose(found_transl[2], (transl[1] + transl[3]) / 2, atol=1e-7,
+                               err_msg="an unplaced frame's translation is interpolated from its neighbours")
+    assert np.all(np.isfinite(orient)) and np.all(np.isfinite(found_transl))
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Left/right swaps
+
+
+def test_detect_swaps_finds_the_swapped_view_frames(swapped_sequence):
+    seq = swapped_sequence
+    found = detect_swaps(seq.cameras, seq.keypoints.body)
+    assert found.shape == seq.swapped.shape
+    missed = int(np.sum(seq.swapped & ~found))
+    false = int(np.sum(found & ~seq.swapped))
+    assert missed <= MAX_MISSED_SWAP_FRAMES, f"{missed} of {seq.swapped.sum()} swapped view-frames missed"
+    assert false <= MAX_FALSE_SWAP_FRAMES, f"{false} view-frames wrongly flagged, in views {np.flatnonzero(found.any(1) & ~seq.swapped.any(1))}"
+
+
+def test_detect_swaps_flags_nothing_on_a_clean_sequence(clean_sequence):
+    found = detect_swaps(clean_sequence.cameras, clean_sequence.keypoints.body)
+    assert not found.any(), f"flagged view-frames {np.argwhere(found).tolist()} in a sequence without a swap"
+
+
+def test_detect_swaps_needs_three_views(swapped_sequence):
+    """With two views, neither can be checked against the others: nothing is flagged (and nothing crashes)."""
+    seq = swapped_sequence
+    two = seq.cameras.select(seq.cameras.names[:2])
+    found = detect_swaps(two, seq.keypoints.body[:2])
+    assert found.shape == (2, NUM_FRAMES) and not found.any()
+
+
+def test_repair_swaps_undoes_the_swap(swapped_sequence, clean_sequence):
+    swapped = {part: getattr(swapped_sequence.keypoints, part) for part in PARTS}
+    clean = {part: getattr(clean_sequence.keypoints, part) for part in PARTS}
+    assert not np.array_equal(swapped["body"], clean["body"]), "the two sequences must differ by the swap"
+    repaired = repair_swaps(swapped, swapped_sequence.swapped)
+    for part in PARTS:
+        np.testing.assert_array_equal(repaired[part], clean[part], err_msg=f"{part} after the repair")
+
+
+def test_repair_swaps_is_its_own_inverse(swapped_sequence):
+    parts = {part: getattr(swapped_sequence.keypoints, part) for part in PARTS}
+    twice = repair_swaps(repair_swaps(parts, swapped_sequence.swapped), swapped_sequence.swapped)
+    for part in PARTS:
+        np.testing.assert_array_equal(twice[part], parts[part], err_msg=part)
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Shape from bone lengths
+
+
+def body_model_parts(model):
+    """What :func:`smplx_jax.prepare` builds for the bone-length fit: keypoints-only model and body selector."""
+    table = keypoint_map(model)
+    body = np.arange(33)
+    vertex_ids = np.unique(table.vertices[body[table.kind[body] == KIND_POINT]].reshape(-1))
+    points_model = smplx_jax.select_points(model, vertex_ids)
+    return points_model, LandmarkSelector.build(table, vertex_ids, body), smplx_jax.BodyParams.zeros(model)
+
+
+def bone_lengths(landmarks) -> np.ndarray:
+    landmarks = np.asarray(landmarks)
+    return np.linalg.norm(landmarks[BONES[:, 0]] - landmarks[BONES[:, 1]], axis=-1)
+
+
+@pytest.fixture(scope="module")
+def bones(model, clean_sequence):
+    """Bone lengths (14,) in the rest pose: the truth, with the betas fitted to the triangulation, with zero betas."""
+    seq = clean_sequence
+    points_model, body_fn, zeros = body_model_parts(model)
+    tri = smplx_jax.triangulate(seq.cameras, seq.keypoints.body, min_confidence=0.5)
+    betas = fit_shape_to_bones(points_model, body_fn, zeros, tri.points)
+    assert betas.shape == (model.num_betas,) and np.all(np.isfinite(betas))
+    return {
+        "true": bone_lengths(body_landmarks_rest(points_model, body_fn, seq.params.betas[0], zeros)),
+        "fitted": bone_lengths(body_landmarks_rest(points_model, body_fn, jnp.asarray(betas), zeros)),
+        "zero": bone_lengths(body_landmarks_rest(points_model, body_fn, zeros.betas, zeros)),
+    }
+
+
+def test_fit_shape_to_bones_moves_toward_the_true_shape(bones):
+    fitted_error = np.abs(bones["fitted"] - bones["true"]).mean()
+    mean_error = np.abs(bones["zero"] - bones["true"]).mean()
+    assert fitted_error <= BONE_IMPROVEMENT * mean_error, (
+        f"bone-length error {1000 * fitted_error:.1f} mm with the fitted betas, {1000 * mean_error:.1f} mm with zeros")
+
+
+def test_fit_shape_to_bones_matches_the_bone_lengths(bones):
+    """The median triangulated bones are within ~1 mm of the truth here, so the fitted shape should match them."""
+    fitted_error = np.abs(bones["fitted"] - bones["true"]).mean()
+    assert fitted_error < BONE_TOL_M, f"mean bone-length error {1000 * fitted_error:.1f} mm"
+
+
+def test_fit_shape_to_bones_without_data_keeps_the_mean_shape(model):
+    points_model, body_fn, zeros = body_model_parts(model)
+    betas = fit_shape_to_bones(points_model, body_fn, zeros, np.full((5, 33, 3), np.nan))
+    np.testing.assert_array_equal(betas, np.zeros(model.num_betas))
