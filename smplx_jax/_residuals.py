@@ -113,33 +113,7 @@ def robust_factor(squared: Array, loss: str, scale: float) -> Array:
 def model_keypoints(constants: FrameConstants, params: BodyParams) -> tuple[Array, Array]:
     """The K fitted keypoints (K, 3) and the 127 joints of one frame."""
     out = pose_points(constants.points_model, params)
-    corners = out.points[constants.point_rows]  # (K, 3 corners, 3)
-    from_points = jnp.einsum("kic,ki->kc", corners, constants.point_weights)
-    keypoints = jnp.where(constants.is_joint[:, None], out.joints[constants.joint_index], from_points)
-    return keypoints, out.joints
-
-
-def _frame_residuals(x, s, data: FrameData, constants: FrameConstants, *, layout: Layout, free: tuple[int, ...],
-                     mode: str, loss: str, scale: float):
-    full = data.base.at[np.asarray(free, dtype=np.int32)].set(x)
-    betas = s if s.shape[0] else constants.betas
-    params = BodyParams(betas=betas, **layout.unpack(full))
-    keypoints, joints = model_keypoints(constants, params)
-    if mode == "2d":
-        pixels, depth = project(constants.cameras, keypoints)
-        error = pixels - data.pixels
-        weights = jnp.where(depth > MIN_DEPTH_M, data.weights, 0.0)
-    else:
-        error = (keypoints[constants.body_rows] - data.target_3d) * SCALE_3D_PX_PER_M
-        weights = data.weights_3d
-    factor = robust_factor(jnp.sum(error**2, axis=-1), loss, scale)
-    data_residuals = (jnp.sqrt(weights) * factor)[..., None] * error
-    l2 = jnp.sqrt(constants.reg_l2) * full
-    l1 = jnp.sqrt(constants.reg_l1) * full / jnp.sqrt(jnp.sqrt(full**2 + L1_EPSILON**2) + L1_EPSILON)
-    parts = [data_residuals.ravel(), l2, l1]
-    if s.shape[0]:
-        parts.append(jnp.sqrt(constants.betas_reg) * s)
-    return jnp.concatenate(parts), joints[:NUM_SMOOTHED_JOINTS].ravel()
+    return _gather(constants, out.joints, out.points), out.joints
 
 
 def _data_residuals(keypoints, data: FrameData, constants: FrameConstants, mode: str, loss: str, scale: float):
