@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import _common  # noqa: E402  (benchmarks/ is on sys.path: the scripts run from it)
 from smplx_jax._metrics import mpjpe
 from smplx_jax._residuals import model_keypoints
 from smplx_jax.solvers import solve_sequence
@@ -230,12 +231,8 @@ def adam_fit(problem, frames: np.ndarray, *, base: np.ndarray | None = None, ite
     dtype = problem.model.dtype
     args = (problem.frame_function("full"), jnp.asarray(x0[frames], dtype), s, _slice(data, frames), constants,
             jnp.asarray(learning_rate, dtype))
-    t0 = time.perf_counter()
-    jax.block_until_ready(_adam(*args, iterations=iterations))
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    x, history = jax.block_until_ready(_adam(*args, iterations=iterations))
-    steady = time.perf_counter() - t0
+    timing = _common.time_call(lambda: _adam(*args, iterations=iterations), repeats=1)
+    first, steady, (x, history) = timing["first_s"], timing["median_s"], timing["result"]
     history = np.asarray(history)
     return {"x": np.asarray(x, np.float64), "compile_s": max(first - steady, 0.0),
             "seconds_per_frame": steady / len(frames), "iterations": iterations,
@@ -270,12 +267,8 @@ def optimistix_lm(problem, frames: np.ndarray, *, base: np.ndarray | None = None
     x0, data, constants, s = start(problem, base)
     dtype = problem.model.dtype
     args = (problem.frame_function("full"), jnp.asarray(x0[frames], dtype), s, _slice(data, frames), constants)
-    t0 = time.perf_counter()
-    jax.block_until_ready(_optimistix(*args, tolerance=tolerance, max_steps=max_steps))
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    x, ok, steps = jax.block_until_ready(_optimistix(*args, tolerance=tolerance, max_steps=max_steps))
-    steady = time.perf_counter() - t0
+    timing = _common.time_call(lambda: _optimistix(*args, tolerance=tolerance, max_steps=max_steps), repeats=1)
+    first, steady, (x, ok, steps) = timing["first_s"], timing["median_s"], timing["result"]
     return {"x": np.asarray(x, np.float64), "compile_s": max(first - steady, 0.0),
             "seconds_per_frame": steady / len(frames), "steps": np.asarray(steps).tolist(),
             "success": float(np.mean(np.asarray(ok)))}
@@ -305,11 +298,7 @@ def independent_lm(problem, frames: np.ndarray, *, base: np.ndarray | None = Non
     x0, data, constants, s = start(problem, base)
     dtype = problem.model.dtype
     args = (problem.frame_function("full"), jnp.asarray(x0[frames], dtype), s, _slice(data, frames), constants)
-    t0 = time.perf_counter()
-    jax.block_until_ready(_independent(*args, iterations=iterations))
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    x, _ = jax.block_until_ready(_independent(*args, iterations=iterations))
-    steady = time.perf_counter() - t0
+    timing = _common.time_call(lambda: _independent(*args, iterations=iterations), repeats=1)
+    first, steady, (x, _) = timing["first_s"], timing["median_s"], timing["result"]
     return {"x": np.asarray(x, np.float64), "compile_s": max(first - steady, 0.0),
             "seconds_per_frame": steady / len(frames), "iterations": iterations}
