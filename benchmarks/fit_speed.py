@@ -30,7 +30,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import _common  # noqa: E402
 import baselines  # noqa: E402
-import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import smplx_jax  # noqa: E402

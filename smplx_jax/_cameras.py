@@ -68,7 +68,9 @@ class Cameras(eqx.Module):
         if missing:
             raise ValueError(f"cameras {missing} not found; the calibration has {list(self.names)}")
         index = np.array([self.names.index(n) for n in names], dtype=int)
-        return Cameras(names, self.image_size[index], self.K[index], self.dist[index], self.R[index], self.t[index])
+        # host-side indexing: selecting is frequent in triangulation and jnp gathers cost a dispatch each
+        host = [np.asarray(a)[index] for a in (self.image_size, self.K, self.dist, self.R, self.t)]
+        return Cameras(names, *host)
 
 
 def _per_camera(array: Array, batch_ndim: int) -> Array:

@@ -62,9 +62,9 @@ class FitConfig:
     differences of joint positions between neighbouring frames."""
     smooth_pose_weight: float = 50.0
     """Temporal term: weight (px^2 per rad^2) of second differences of pose parameters between neighbouring frames."""
-    init_iterations: int = 8
+    init_iterations: int = 5
     """Levenberg-Marquardt iterations of the staged start (global placement and body against the 3D skeleton)."""
-    iterations: int = 12
+    iterations: int = 6
     """Levenberg-Marquardt iterations of the full joint solve."""
     cg_iterations: int = 15
     """Preconditioned conjugate-gradient iterations per LM step when frames are coupled."""

@@ -70,22 +70,6 @@ def _layout(model: SMPLXModel) -> Layout:
     ))
 
 
-def _pose_columns(model: SMPLXModel, layout: Layout) -> dict:
-    """How the per-frame variables drive the full pose (55 joints x 3): FrameConstants' pose fields."""
-    offsets = layout.offsets()
-    column = np.full(layout.size, 165)
-    for name, joint in (("global_orient", 0), ("jaw_pose", 22), ("leye_pose", 23), ("reye_pose", 24)):
-        column[offsets[name]] = np.arange(3 * joint, 3 * joint + 3)
-    column[offsets["body_pose"]] = np.arange(3, 66)
-    hands = [np.arange(offsets[n].start, offsets[n].stop) for n in ("left_hand_pose", "right_hand_pose")]
-    if not model.use_pca:
-        column[hands[0]] = np.arange(75, 120)
-        column[hands[1]] = np.arange(120, 165)
-    components = np.stack([np.asarray(model.hand_components_left), np.asarray(model.hand_components_right)])
-    return dict(pose_column=jnp.asarray(column, jnp.int32), hand_columns=jnp.asarray(np.stack(hands), jnp.int32),
-                hand_components=jnp.asarray(components, model.dtype), hand_pca=bool(model.use_pca))
-
-
 def _indices(layout: Layout, names: tuple[str, ...]) -> tuple[int, ...]:
     offsets = layout.offsets()
     return tuple(int(i) for name in names for i in range(offsets[name].start, offsets[name].stop))
@@ -262,11 +246,6 @@ class FitProblem:
             reg_l2=jnp.asarray(l2, dtype), reg_l1=jnp.asarray(l1, dtype), betas=jnp.asarray(betas, dtype),
             betas_reg=jnp.full((self.model.num_betas,),
                                config.reg_l2_weight * config.shape_reg_scale / self.num_frames, dtype),
-            **_pose_columns(self.model, self.layout),
-            transl_columns=jnp.asarray(np.arange(self.layout.offsets()["transl"].start,
-                                                 self.layout.offsets()["transl"].stop), jnp.int32),
-            expression_columns=jnp.asarray(np.arange(self.layout.offsets()["expression"].start,
-                                                     self.layout.offsets()["expression"].stop), jnp.int32),
         )
 
     def data(self, base: np.ndarray | None = None) -> FrameData:

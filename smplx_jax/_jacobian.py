@@ -46,13 +46,31 @@ def right_jacobian(axis_angle: Float[Array, "*b 3"]) -> Float[Array, "*b 3 3"]:
     return eye - a[..., None, None] * k + b[..., None, None] * (k @ k)
 
 
-def pose_points_jacobian(points_model: PointModel, params: BodyParams):
-    """Keypoints-only forward pass of one frame and its Jacobian with respect to the 55 joint axis-angles.
+def rotation_jacobian(levers: Float[Array, "*k J 3"], axes: Float[Array, "J 3 3"]) -> Float[Array, "*k 3 J 3"]:
+    """d y / d w from the levers y - p_j of points and the joints' world axes M_j (module docstring).
+
+    d[..., a, j, c] = (M_j[:, c] x lever[..., j, :])_a, written out as products (no small contractions, so that
+    XLA fuses it into one loop).
+    """
+    plus1, plus2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+    # (3 a, J, 3 c): rows a+1 and a+2 of each M_j
+    m1 = jnp.swapaxes(axes[:, plus1, :], 0, 1)
+    m2 = jnp.swapaxes(axes[:, plus2, :], 0, 1)
+    # (*k, 3 a, J, 1): components a+2 and a+1 of each lever
+    l2 = jnp.swapaxes(levers[..., plus2], -1, -2)[..., None]
+    l1 = jnp.swapaxes(levers[..., plus1], -1, -2)[..., None]
+    lead = (1,) * (levers.ndim - 2)
+    return m1.reshape(lead + m1.shape) * l2 - m2.reshape(lead + m2.shape) * l1
+
+
+def pose_points_levers(points_model: PointModel, params: BodyParams):
+    """Keypoints-only forward pass of one frame, with what its rotation Jacobian is made of.
 
     Returns:
-        joints (127, 3), points (M, 3) as :func:`pose_points`; d_joints (127, 3, 55, 3) and d_points (M, 3, 55, 3),
-        the derivatives with respect to the full pose (axis-angle of each joint, hand mean included). The
-        translation adds the identity to every point; the shape and expression are not differentiated here.
+        joints (127, 3) and points (M, 3) as :func:`pose_points`; joint_levers (127, 55, 3) and point_levers
+        (M, 55, 3), the levers (y - p_j, weighted by the skinning weight that joint j moves) of each output point
+        about each joint; axes (55, 3, 3), the world axes M_j. :func:`rotation_jacobian` turns levers and axes
+        into derivatives; levers combine linearly, so barycentric points take the combination of their corners'.
     """
     parents = points_model.parents
     num_joints = len(parents)
@@ -65,26 +83,35 @@ def pose_points_jacobian(points_model: PointModel, params: BodyParams):
     # bone-transformed copies of each vertex, one per bone that weighs on it: (N, W, 3)
     bone_r = world_r[points_model.weight_joints]
     bone_t = skin_t[points_model.weight_joints]
-    carried = jnp.einsum("nwab,nb->nwa", bone_r, v_shaped) + bone_t
+    carried = jnp.sum(bone_r * v_shaped[:, None, None, :], axis=-1) + bone_t
     weights = points_model.weight_values
-    vertices = jnp.einsum("nw,nwa->na", weights, carried)
-    # which joints move each bone copy: (N, W, 55)
-    moving = jnp.asarray(ancestors_inclusive(parents), weights.dtype)[points_model.weight_joints]
-    below = jnp.einsum("nwj,nw,nwa->nja", moving, weights, carried)  # sum of weighted copies below joint j
-    weight_below = jnp.einsum("nwj,nw->nj", moving, weights)
-    lever = below - weight_below[..., None] * joints[None]  # (N, 55, 3)
-    world_jacobian = world_r @ right_jacobian(pose)  # M_j (55, 3, 3)
-    d_vertices = -jnp.einsum("njab,jbc->najc", skew(lever), world_jacobian)  # (N, 3, 55, 3)
+    vertices = jnp.sum(weights[..., None] * carried, axis=1)
+    # which joints move each bone copy, times its weight: (N, W, 55)
+    moving = jnp.asarray(ancestors_inclusive(parents), weights.dtype)[points_model.weight_joints] * weights[..., None]
+    below = jnp.sum(moving[..., None] * carried[:, :, None, :], axis=1)  # (N, 55, 3) weighted copies below joint j
+    lever = below - jnp.sum(moving, axis=1)[..., None] * joints[None]
+    axes = world_r @ right_jacobian(pose)  # M_j (55, 3, 3)
     # kinematic joints: p_k moves with the rotations of its strict ancestors
     strict = jnp.asarray(ancestors_inclusive(parents) - np.eye(num_joints), weights.dtype)  # [k, j]
     joint_lever = (joints[:, None, :] - joints[None, :, :]) * strict[..., None]  # (55, 55, 3)
-    d_joints55 = -jnp.einsum("kjab,jbc->kajc", skew(joint_lever), world_jacobian)
-    d_extra = d_vertices[points_model.extra_rows]
-    d_landmarks = jnp.einsum("lians,li->lans", d_vertices[points_model.lmk_rows], points_model.lmk_bary_coords)
     transl = params.transl[None, :]
     extra = vertices[points_model.extra_rows]
     landmarks = _landmarks(vertices, points_model.lmk_rows, points_model.lmk_bary_coords)
     all_joints = jnp.concatenate([joints, extra, landmarks], axis=0) + transl
-    d_all = jnp.concatenate([d_joints55, d_extra, d_landmarks], axis=0)
+    all_levers = jnp.concatenate([joint_lever, lever[points_model.extra_rows],
+                                  jnp.einsum("lijc,li->ljc", lever[points_model.lmk_rows], points_model.lmk_bary_coords)],
+                                 axis=0)
     points = vertices[points_model.point_rows] + transl
-    return all_joints, points, d_all, d_vertices[points_model.point_rows]
+    return all_joints, points, all_levers, lever[points_model.point_rows], axes
+
+
+def pose_points_jacobian(points_model: PointModel, params: BodyParams):
+    """Keypoints-only forward pass of one frame and its Jacobian with respect to the 55 joint axis-angles.
+
+    Returns:
+        joints (127, 3), points (M, 3) as :func:`pose_points`; d_joints (127, 3, 55, 3) and d_points (M, 3, 55, 3),
+        the derivatives with respect to the full pose (axis-angle of each joint, hand mean included). The
+        translation adds the identity to every point; the shape and expression are not differentiated here.
+    """
+    joints, points, joint_levers, point_levers, axes = pose_points_levers(points_model, params)
+    return joints, points, rotation_jacobian(joint_levers, axes), rotation_jacobian(point_levers, axes)

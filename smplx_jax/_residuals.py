@@ -16,8 +16,10 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from smplx_jax._cameras import Cameras, project
+from smplx_jax._jacobian import pose_points_levers, rotation_jacobian
 from smplx_jax._lbs import PointModel, pose_points
 from smplx_jax._params import BodyParams
+from smplx_jax.solvers._levenberg import linearize_by_autodiff
 
 SCALE_3D_PX_PER_M = 1000.0
 """3D residuals (the staged start against triangulated points) are in millimetres, comparable to pixels."""
@@ -73,16 +75,6 @@ class FrameConstants(eqx.Module):
     betas: Float[Array, "B"]
     """Betas when they are not solved for."""
     betas_reg: Float[Array, "B"]
-    pose_column: Int[Array, "P"]
-    """For each per-frame variable, the full-pose coordinate (of 55 x 3) it moves one to one, or 165 (none)."""
-    hand_columns: Int[Array, "2 H"]
-    """Per-frame variables of the left and right hand pose (H = 45, or the PCA count)."""
-    hand_components: Float[Array, "2 H 45"]
-    """d(hand axis-angles)/d(hand variables): the identity, or the PCA components."""
-    hand_pca: bool = eqx.field(static=True)
-    transl_columns: Int[Array, "3"]
-    """Columns of the translation among the per-frame variables."""
-    expression_columns: Int[Array, "E"]
 
 
 class FrameData(eqx.Module):
@@ -110,14 +102,29 @@ def robust_factor(squared: Array, loss: str, scale: float) -> Array:
     return jnp.sqrt(ratio)
 
 
+def robust_weight(squared: Array, loss: str, scale: float) -> Array:
+    """rho'(s), the IRLS weight of a squared error s: 1 (l2), 1 / (1 + u) (Cauchy), 1 / (1 + u)^2 (Geman-McClure),
+    u = s / scale^2. Gauss-Newton on sqrt(rho'(s)) e with the weight held fixed is the majorise-minimise step of the
+    robust cost (rho is concave in s), and its gradient is the robust cost's own."""
+    if loss == "l2":
+        return jnp.ones_like(squared)
+    u = squared / scale**2
+    return 1.0 / (1.0 + u) if loss == "cauchy" else 1.0 / (1.0 + u) ** 2
+
+
 def model_keypoints(constants: FrameConstants, params: BodyParams) -> tuple[Array, Array]:
     """The K fitted keypoints (K, 3) and the 127 joints of one frame."""
     out = pose_points(constants.points_model, params)
     return _gather(constants, out.joints, out.points), out.joints
 
 
-def _data_residuals(keypoints, data: FrameData, constants: FrameConstants, mode: str, loss: str, scale: float):
-    """Robust data residuals of one frame: (C, K, 2) in pixels, or (33, 3) in millimetres in the 3D stage."""
+def _data_residuals(keypoints, data: FrameData, constants: FrameConstants, mode: str, loss: str, scale: float,
+                    irls: bool = False):
+    """Robust data residuals of one frame: (C, K, 2) in pixels, or (33, 3) in millimetres in the 3D stage.
+
+    With ``irls`` the residuals take the form the solver linearises, sqrt(w rho'(s)) e with the robust weight held
+    fixed (no derivative through it); otherwise sqrt(w rho(s) / s) e, whose squares sum to the robust cost.
+    """
     if mode == "2d":
         pixels, depth = project(constants.cameras, keypoints)
         error = pixels - data.pixels
@@ -125,7 +132,11 @@ def _data_residuals(keypoints, data: FrameData, constants: FrameConstants, mode:
     else:
         error = (keypoints[constants.body_rows] - data.target_3d) * SCALE_3D_PX_PER_M
         weights = data.weights_3d
-    factor = robust_factor(jnp.sum(error**2, axis=-1), loss, scale)
+    squared = jnp.sum(error**2, axis=-1)
+    if irls:
+        factor = jax.lax.stop_gradient(jnp.sqrt(robust_weight(squared, loss, scale)))
+    else:
+        factor = robust_factor(squared, loss, scale)
     return (jnp.sqrt(weights) * factor)[..., None] * error
 
 
@@ -137,12 +148,12 @@ def _priors(full, constants: FrameConstants):
 
 
 def _frame_residuals(x, s, data: FrameData, constants: FrameConstants, *, layout: Layout, free: tuple[int, ...],
-                     mode: str, loss: str, scale: float):
+                     mode: str, loss: str, scale: float, irls: bool = False):
     full = data.base.at[np.asarray(free, dtype=np.int32)].set(x)
     betas = s if s.shape[0] else constants.betas
     params = BodyParams(betas=betas, **layout.unpack(full))
     keypoints, joints = model_keypoints(constants, params)
-    data_residuals = _data_residuals(keypoints, data, constants, mode, loss, scale)
+    data_residuals = _data_residuals(keypoints, data, constants, mode, loss, scale, irls)
     l2, l1 = _priors(full, constants)
     parts = [data_residuals.ravel(), l2, l1]
     if s.shape[0]:
@@ -162,30 +173,89 @@ def _compress(jacobian_rows, residuals):
     """Per keypoint, replace its residual rows by 3 rows with the same J^T J and J^T r.
 
     jacobian_rows: (K, R_k, 3) derivatives of keypoint k's residuals with respect to its 3D position;
-    residuals: (K, R_k). Returns (K, 3, 3) factors L_k (rows) and (K, 3) residuals, with L^T L = D^T D and
-    L^T r' = D^T r.
+    residuals: (K, R_k). Returns (K, 3, 3) factors U_k (rows) and (K, 3) residuals r' with U^T U = D^T D + eps I
+    and U^T r' = D^T r: U is the transposed Cholesky factor (closed form for 3 x 3), and eps, a few units of
+    roundoff relative to the trace, keeps keypoints seen by one view (rank 2) or none (zero) well defined.
     """
-    h = jnp.einsum("kra,krb->kab", jacobian_rows, jacobian_rows)
-    g = jnp.einsum("kra,kr->ka", jacobian_rows, residuals)
-    eigenvalues, vectors = jnp.linalg.eigh(h)
-    eigenvalues = jnp.maximum(eigenvalues, 0.0)
-    keep = eigenvalues > 1e-9 * (jnp.max(eigenvalues, axis=-1, keepdims=True) + 1e-30)
-    root = jnp.sqrt(eigenvalues)
-    factor = root[..., :, None] * jnp.swapaxes(vectors, -1, -2)  # diag(sqrt(l)) Q^T
-    projected = jnp.einsum("kab,ka->kb", vectors, g)  # Q^T g
-    reduced = jnp.where(keep, projected / jnp.where(keep, root, 1.0), 0.0)
-    return factor, reduced
+    h = jnp.sum(jacobian_rows[..., :, None] * jacobian_rows[..., None, :], axis=1)  # (K, 3, 3)
+    g = jnp.sum(jacobian_rows * residuals[..., None], axis=1)  # (K, 3)
+    eps = 10.0 * jnp.finfo(h.dtype).eps
+    ridge = eps * (h[:, 0, 0] + h[:, 1, 1] + h[:, 2, 2]) + jnp.finfo(h.dtype).tiny ** 0.5
+    h = h + ridge[:, None, None] * jnp.eye(3, dtype=h.dtype)[None]
+
+    def root(value):
+        return jnp.sqrt(jnp.maximum(value, ridge))
+
+    l11 = root(h[:, 0, 0])
+    l21, l31 = h[:, 1, 0] / l11, h[:, 2, 0] / l11
+    l22 = root(h[:, 1, 1] - l21**2)
+    l32 = (h[:, 2, 1] - l31 * l21) / l22
+    l33 = root(h[:, 2, 2] - l31**2 - l32**2)
+    y1 = g[:, 0] / l11
+    y2 = (g[:, 1] - l21 * y1) / l22
+    y3 = (g[:, 2] - l31 * y1 - l32 * y2) / l33
+    zero = jnp.zeros_like(l11)
+    factor = jnp.stack([jnp.stack([l11, l21, l31], -1), jnp.stack([zero, l22, l32], -1),
+                        jnp.stack([zero, zero, l33], -1)], axis=1)
+    return factor, jnp.stack([y1, y2, y3], axis=-1)
 
 
-def _to_variables(d_pose: Float[Array, "... 165"], constants: FrameConstants) -> Float[Array, "... P"]:
-    """Chain a derivative with respect to the full pose to the per-frame variables."""
-    padded = jnp.concatenate([d_pose, jnp.zeros(d_pose.shape[:-1] + (1,), d_pose.dtype)], axis=-1)
-    out = padded[..., constants.pose_column]
-    if constants.hand_pca:
-        for side, first in ((0, 75), (1, 120)):
-            hand = jnp.einsum("...a,ha->...h", d_pose[..., first : first + 45], constants.hand_components[side])
-            out = out.at[..., constants.hand_columns[side]].set(hand)
-    return out
+def _variable_runs(layout: Layout, free: tuple[int, ...]) -> tuple[tuple, ...]:
+    """How the solved per-frame variables move the points, as runs of consecutive variables (static):
+    ('pose', a, b) the full-pose coordinates a..b one to one; ('transl', a, b) translation axes a..b (the identity);
+    ('pca', side, a, b) hand PCA coefficients a..b of a side (through its components); ('none', n) variables whose
+    derivative is added elsewhere (expression)."""
+    pose_start = {"global_orient": 0, "body_pose": 3, "jaw_pose": 66, "leye_pose": 69, "reye_pose": 72,
+                  "left_hand_pose": 75, "right_hand_pose": 120}
+    offsets = layout.offsets()
+    pca = {name: len(shape) == 1 for name, shape in layout.fields if name.endswith("hand_pose")}
+    targets = []
+    for column in free:
+        name = next(n for n, sl in offsets.items() if sl.start <= column < sl.stop)
+        k = column - offsets[name].start
+        if name == "transl":
+            targets.append(("transl", k))
+        elif name == "expression":
+            targets.append(("none", k))
+        elif pca.get(name, False):
+            targets.append(("pca", name.startswith("right"), k))
+        else:
+            targets.append(("pose", pose_start[name] + k))
+    return _merge_runs(targets)
+
+
+def _merge_runs(targets: list[tuple]) -> tuple[tuple, ...]:
+    """Merge consecutive targets of one kind with consecutive indices into (kind, [side,] start, stop) runs."""
+    runs: list[list] = []
+    for target in targets:
+        kind, key, index = target[0], target[1:-1], target[-1]
+        if runs and runs[-1][0] == kind and tuple(runs[-1][1:-2]) == key and runs[-1][-1] == index:
+            runs[-1][-1] = index + 1
+        else:
+            runs.append([kind, *key, index, index + 1])
+    return tuple(tuple(run) for run in runs)
+
+
+def _variable_jacobian(d_pose: Float[Array, "N 3 55 3"], points_model: PointModel,
+                       runs: tuple[tuple, ...]) -> Float[Array, "N 3 P"]:
+    """From derivatives with respect to the 55 joint rotations to the solved per-frame variables, run by run
+    (slices and one small product per PCA hand; see :func:`_variable_runs`)."""
+    d = d_pose.reshape(d_pose.shape[:2] + (-1,))  # (N, 3, 165)
+    pieces = []
+    for run in runs:
+        kind, start, stop = run[0], run[-2], run[-1]
+        if kind == "pose":
+            pieces.append(d[..., start:stop])
+        elif kind == "transl":
+            pieces.append(jnp.broadcast_to(jnp.eye(3, dtype=d.dtype)[:, start:stop], d.shape[:2] + (stop - start,)))
+        elif kind == "none":
+            pieces.append(jnp.zeros(d.shape[:2] + (stop - start,), d.dtype))
+        else:
+            right = run[1]
+            components = points_model.hand_components_right if right else points_model.hand_components_left
+            first = 120 if right else 75
+            pieces.append(jnp.einsum("nia,ha->nih", d[..., first : first + 45], components[start:stop]))
+    return jnp.concatenate(pieces, axis=-1)
 
 
 def _frame_linearize(x, s, data: FrameData, constants: FrameConstants, *, layout: Layout, free: tuple[int, ...],
@@ -193,78 +263,79 @@ def _frame_linearize(x, s, data: FrameData, constants: FrameConstants, *, layout
     """Residuals and Jacobians of one frame, analytically through the kinematic tree (see ``_jacobian``).
 
     Returns r (R,), g (G,), jx (R, P), js (R, S), gx (G, P), gs (G, S), and the diagonal Gauss-Newton terms of
-    the priors: h_diag (P,), g_diag (P,), hs_diag (S,), gs_diag (S,). The data rows are compressed to three per
-    keypoint (same normal equations).
+    the priors: h_diag (P,), g_diag (P,), hs_diag (S,), gs_diag (S,). The data rows are in IRLS form (robust
+    weights held fixed) and compressed to three per keypoint (same normal equations).
     """
-    from smplx_jax._jacobian import pose_points_jacobian
-    from smplx_jax._lbs import pose_points
-
     free_index = np.asarray(free, dtype=np.int32)
     full = data.base.at[free_index].set(x)
     betas = s if s.shape[0] else constants.betas
     params = BodyParams(betas=betas, **layout.unpack(full))
-    joints, points, d_joints, d_points = pose_points_jacobian(constants.points_model, params)
-    num_joints = d_joints.shape[2]
-    # d/d(per-frame variables): pose coordinates one to one (hands through their PCA components), translation the
-    # identity, expression by JVPs
-    d_joints = _to_variables(d_joints.reshape(d_joints.shape[:2] + (num_joints * 3,)), constants)
-    d_points = _to_variables(d_points.reshape(d_points.shape[:2] + (num_joints * 3,)), constants)
-    eye = jnp.eye(3, dtype=x.dtype)
-    d_joints = d_joints.at[:, :, constants.transl_columns].add(eye)
-    d_points = d_points.at[:, :, constants.transl_columns].add(eye)
-    num_expression = constants.expression_columns.shape[0]
-    num_shared = s.shape[0]
-
-    def shape_part(coefficients):
-        shaped = BodyParams(**{**params.as_dict(), "betas": coefficients[: betas.shape[0]],
-                               "expression": coefficients[betas.shape[0]:]})
-        out = pose_points(constants.points_model, shaped)
-        return out.joints, out.points
-
-    coefficients = jnp.concatenate([betas, params.expression])
-    _, push = jax.linearize(shape_part, coefficients)
-    dj_coef, dp_coef = jax.vmap(push, in_axes=1, out_axes=-1)(jnp.eye(coefficients.shape[0], dtype=x.dtype))
-    if num_expression:
-        d_joints = d_joints.at[:, :, constants.expression_columns].add(dj_coef[..., betas.shape[0]:])
-        d_points = d_points.at[:, :, constants.expression_columns].add(dp_coef[..., betas.shape[0]:])
-    d_joints_s = dj_coef[..., : betas.shape[0]] if num_shared else jnp.zeros(joints.shape + (0,), x.dtype)
-    d_points_s = dp_coef[..., : betas.shape[0]] if num_shared else jnp.zeros(points.shape + (0,), x.dtype)
-
+    joints, points, joint_levers, point_levers, axes = pose_points_levers(constants.points_model, params)
     keypoints = _gather(constants, joints, points)
-    d_keypoints = _gather(constants, d_joints, d_points)[..., free_index]  # (K, 3, P)
-    d_keypoints_s = _gather(constants, d_joints_s, d_points_s)  # (K, 3, S)
+    keypoint_levers = _gather(constants, joint_levers, point_levers)  # (K, 55, 3): levers combine linearly
+    if mode == "3d":  # only the body landmarks have 3D targets
+        keypoints, keypoint_levers = keypoints[constants.body_rows], keypoint_levers[constants.body_rows]
+    num_keypoints = keypoints.shape[0]
+    runs = _variable_runs(layout, free)
+    d_keypoints = _variable_jacobian(rotation_jacobian(keypoint_levers, axes), constants.points_model, runs)
+    d_features = _variable_jacobian(rotation_jacobian(joint_levers[:NUM_SMOOTHED_JOINTS], axes),
+                                    constants.points_model, runs)  # (K, 3, P) and (55, 3, P)
 
-    residuals = _data_residuals(keypoints, data, constants, mode, loss, scale)
+    # shape and expression (linear in the rest pose, posed nonlinearly): forward-mode over their coefficients, and
+    # only over those that are solved for
+    num_shared = s.shape[0]
+    offsets = layout.offsets()
+    expression_free = [i for i, column in enumerate(free) if offsets["expression"].start <= column
+                       < offsets["expression"].stop]
+    d_keypoints_s = jnp.zeros((num_keypoints, 3, num_shared), x.dtype)
+    d_features_s = jnp.zeros((NUM_SMOOTHED_JOINTS, 3, num_shared), x.dtype)
+    if num_shared or expression_free:
+        def coefficient_points(coefficients):
+            shaped = BodyParams(**{**params.as_dict(), "betas": coefficients[: betas.shape[0]],
+                                   "expression": coefficients[betas.shape[0]:]})
+            out = pose_points(constants.points_model, shaped)
+            selected = _gather(constants, out.joints, out.points)
+            if mode == "3d":
+                selected = selected[constants.body_rows]
+            return selected, out.joints[:NUM_SMOOTHED_JOINTS]
+
+        coefficients = jnp.concatenate([betas, params.expression])
+        chosen = list(range(num_shared)) + [betas.shape[0] + i for i in range(len(expression_free))]
+        _, push = jax.linearize(coefficient_points, coefficients)
+        directions = jnp.eye(coefficients.shape[0], dtype=x.dtype)[:, np.asarray(chosen, np.int32)]
+        dk, df = jax.vmap(push, in_axes=1, out_axes=-1)(directions)
+        d_keypoints_s, d_features_s = dk[..., :num_shared], df[..., :num_shared]
+        if expression_free:
+            columns = np.asarray(expression_free, np.int32)
+            d_keypoints = d_keypoints.at[..., columns].add(dk[..., num_shared:])
+            d_features = d_features.at[..., columns].add(df[..., num_shared:])
+
     if mode == "2d":
-        # (C, K, 2) residuals; keypoint k's depend on it alone
         def point_residuals(point, pixels, weights):
+            """(C, 2) IRLS residuals of one keypoint: they depend on it alone."""
             pix, depth = project(constants.cameras, point[None])
             error = pix[:, 0] - pixels
             w = jnp.where(depth[:, 0] > MIN_DEPTH_M, weights, 0.0)
-            factor = robust_factor(jnp.sum(error**2, axis=-1), loss, scale)
-            return (jnp.sqrt(w) * factor)[:, None] * error  # (C, 2)
+            factor = jax.lax.stop_gradient(jnp.sqrt(robust_weight(jnp.sum(error**2, axis=-1), loss, scale)))
+            return (jnp.sqrt(w) * factor)[:, None] * error
 
-        jac = jax.vmap(jax.jacfwd(point_residuals), in_axes=(0, 1, 1))(keypoints, data.pixels, data.weights)
-        rows = jac.reshape(jac.shape[0], -1, 3)  # (K, 2C, 3)
-        values = jnp.swapaxes(residuals, 0, 1).reshape(keypoints.shape[0], -1)
-        factor, reduced = _compress(rows, values)
-        rows_total = 3 * keypoints.shape[0]
-        jx = jnp.einsum("kra,kap->krp", factor, d_keypoints).reshape(rows_total, d_keypoints.shape[-1])
-        js = jnp.einsum("kra,kas->krs", factor, d_keypoints_s).reshape(rows_total, num_shared)
-        r = reduced.reshape(-1)
+        axes_in = (0, 1, 1)
+        targets = (data.pixels, data.weights)
     else:
-        body = constants.body_rows
-
         def point_residuals(point, target, weight):
             error = (point - target) * SCALE_3D_PX_PER_M
-            factor = robust_factor(jnp.sum(error**2), loss, scale)
+            factor = jax.lax.stop_gradient(jnp.sqrt(robust_weight(jnp.sum(error**2), loss, scale)))
             return jnp.sqrt(weight) * factor * error
 
-        jac = jax.vmap(jax.jacfwd(point_residuals))(keypoints[body], data.target_3d, data.weights_3d)  # (33, 3, 3)
-        r = residuals.reshape(-1)
-        rows_total = 3 * body.shape[0]
-        jx = jnp.einsum("kra,kap->krp", jac, d_keypoints[body]).reshape(rows_total, d_keypoints.shape[-1])
-        js = jnp.einsum("kra,kas->krs", jac, d_keypoints_s[body]).reshape(rows_total, num_shared)
+        axes_in = (0, 0, 0)
+        targets = (data.target_3d, data.weights_3d)
+    values = jax.vmap(point_residuals, in_axes=axes_in)(keypoints, *targets).reshape(num_keypoints, -1)
+    rows = jax.vmap(jax.jacfwd(point_residuals), in_axes=axes_in)(keypoints, *targets)
+    factor, reduced = _compress(rows.reshape(num_keypoints, -1, 3), values)
+    # (K, 3 rows, 3) x (K, 3, P): products and a sum over the small axis, which XLA fuses
+    jx = jnp.sum(factor[..., None] * d_keypoints[:, None], axis=2).reshape(3 * num_keypoints, -1)
+    js = jnp.sum(factor[..., None] * d_keypoints_s[:, None], axis=2).reshape(3 * num_keypoints, num_shared)
+    r = reduced.reshape(-1)
 
     # priors: elementwise, so their Jacobian is diagonal
     (l2, l1), (dl2, dl1) = jax.jvp(lambda v: _priors(v, constants), (full,), (jnp.ones_like(full),))
@@ -276,8 +347,8 @@ def _frame_linearize(x, s, data: FrameData, constants: FrameConstants, *, layout
     else:
         hs_diag = gs_diag = jnp.zeros((0,), x.dtype)
     features = joints[:NUM_SMOOTHED_JOINTS].ravel()
-    gx = d_joints[:NUM_SMOOTHED_JOINTS][..., free_index].reshape(-1, free_index.shape[0])
-    gs = d_joints_s[:NUM_SMOOTHED_JOINTS].reshape(3 * NUM_SMOOTHED_JOINTS, num_shared)
+    gx = d_features.reshape(3 * NUM_SMOOTHED_JOINTS, -1)
+    gs = d_features_s.reshape(3 * NUM_SMOOTHED_JOINTS, num_shared)
     return r, features, jx, js, gx, gs, h_diag, g_diag, hs_diag, gs_diag
 
 
@@ -300,7 +371,11 @@ class ResidualFunction:
         return _frame_residuals(x, s, data, constants, **self._options())
 
     def linearize(self, x, s, data, constants):
-        return _frame_linearize(x, s, data, constants, **self._options())
+        """Residuals in IRLS form and their Jacobians (analytic, or forward-mode automatic differentiation)."""
+        if self.analytic:
+            return _frame_linearize(x, s, data, constants, **self._options())
+        irls = functools.partial(_frame_residuals, irls=True, **self._options())
+        return linearize_by_autodiff(irls, x, s, data, constants)
 
 
 @functools.lru_cache(maxsize=64)

@@ -39,21 +39,31 @@ def _normalized(cameras: Cameras, pixels: np.ndarray) -> np.ndarray:
 
 
 def _dlt(xy: np.ndarray, weights: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Weighted DLT: xy (C, N, 2) normalised, weights (C, N), R (C,3,3), t (C,3) -> homogeneous points (N, 4)."""
+    """Weighted DLT: xy (C, N, 2) normalised, weights (C, N), R (C,3,3), t (C,3) -> points (N, 3), NaN where the
+    views do not determine the point.
+
+    Each view contributes the rows x P3 - P1 and y P3 - P2 (P = [R | t]) of the linear system A [X; 1] = 0, scaled by
+    its weight; X solves the 3 x 3 normal equations of the inhomogeneous form (closed form, batched).
+    """
     projection = np.concatenate([R, t[:, :, None]], axis=2)  # (C, 3, 4)
-    # rows: x P3 - P1 and y P3 - P2, for each view, weighted
     row_x = xy[..., 0:1] * projection[:, None, 2, :] - projection[:, None, 0, :]  # (C, N, 4)
     row_y = xy[..., 1:2] * projection[:, None, 2, :] - projection[:, None, 1, :]
-    rows = np.concatenate([row_x, row_y], axis=0) * np.concatenate([weights, weights], axis=0)[..., None]
-    rows = np.transpose(rows, (1, 0, 2))  # (N, 2C, 4)
-    gram = np.einsum("nri,nrj->nij", rows, rows)
-    _, vectors = np.linalg.eigh(gram)
-    return vectors[..., 0]
+    w2 = (weights**2)[..., None, None]
+    # normal equations summed over views and both rows: gram (N, 4, 4) = sum_c w_c^2 (a a^T + b b^T)
+    gram = np.sum(w2 * (row_x[..., :, None] * row_x[..., None, :] + row_y[..., :, None] * row_y[..., None, :]), 0)
+    return _solve_3x3(gram[:, :3, :3], -gram[:, :3, 3])
 
 
-def _points(homogeneous: np.ndarray) -> np.ndarray:
-    scale = homogeneous[..., 3:4]
-    return homogeneous[..., :3] / np.where(np.abs(scale) < 1e-12, 1e-12, scale)
+def _solve_3x3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve a x = b for (N, 3, 3) a by Cramer's rule; NaN where a is (numerically) singular."""
+    c0, c1, c2 = a[:, :, 0], a[:, :, 1], a[:, :, 2]
+    det = np.einsum("ni,ni->n", c0, np.cross(c1, c2))
+    scale = np.maximum(np.einsum("nii->n", a) / 3.0, 1e-300) ** 3
+    ok = np.abs(det) > 1e-10 * scale
+    safe = np.where(ok, det, 1.0)[:, None]
+    x = np.stack([np.einsum("ni,ni->n", b, np.cross(c1, c2)), np.einsum("ni,ni->n", c0, np.cross(b, c2)),
+                  np.einsum("ni,ni->n", c0, np.cross(c1, b))], axis=-1) / safe
+    return np.where(ok[:, None], x, np.nan)
 
 
 def _consensus_weights(cameras, xy, pixels, confidence, R, t) -> np.ndarray:
@@ -66,7 +76,7 @@ def _consensus_weights(cameras, xy, pixels, confidence, R, t) -> np.ndarray:
         for j in range(i + 1, num_cameras):
             pair = np.zeros_like(confidence)
             pair[[i, j]] = confidence[[i, j]]
-            candidate = _points(_dlt(xy, pair, R, t))
+            candidate = _dlt(xy, pair, R, t)
             error = _reprojection_error(cameras, candidate, pixels)
             inliers = seen & (error < INLIER_PX) & (_depth(cameras, candidate) > 0)
             # most confident agreeing views first, then the smaller error
@@ -101,7 +111,7 @@ def triangulate(cameras: Cameras, keypoints: np.ndarray, *, min_confidence: floa
     xy = _normalized(cameras, pixels)
     R, t = np.asarray(cameras.R, np.float64), np.asarray(cameras.t, np.float64)
     weights = _consensus_weights(cameras, xy, pixels, confidence, R, t)
-    points = _points(_dlt(xy, weights, R, t))
+    points = _dlt(xy, weights, R, t)
     used = weights > 0
     count = used.sum(0)
     with np.errstate(all="ignore"):

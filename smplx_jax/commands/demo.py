@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -165,7 +164,6 @@ def write_overlay_video(path: Path, result, cameras, keypoints, vertices, faces,
     import math
 
     import cv2
-    import numpy as np
 
     from smplx_jax._progress import Progress
     from smplx_jax._render import put_label, tile_views
@@ -219,7 +217,6 @@ def _check_options(args: argparse.Namespace) -> None:
 
 
 def _swap_text(truth, found, names) -> str:
-    import numpy as np
 
     parts = []
     for c, name in enumerate(names):

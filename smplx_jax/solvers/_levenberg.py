@@ -80,27 +80,30 @@ class _Linearisation(NamedTuple):
     gs_diag: Array  # (F, S)
 
 
+def linearize_by_autodiff(frame_fn: FrameFunction, x_f: Float[Array, "P"], s: Float[Array, "S"], data_f: Any,
+                          constants: Any) -> tuple[Array, ...]:
+    """One frame's residuals, features and their Jacobians by forward-mode automatic differentiation (P + S JVPs),
+    in the order of a frame function's own ``linearize`` (the prior diagonals are zero: priors are rows of r)."""
+    num_p = x_f.shape[-1]
+
+    def stacked(z):
+        return frame_fn(z[:num_p], z[num_p:], data_f, constants)
+
+    z = jnp.concatenate([x_f, s])
+    (r, g), pushforward = jax.linearize(stacked, z)
+    jr, jg = jax.vmap(pushforward, in_axes=1, out_axes=-1)(jnp.eye(z.shape[0], dtype=z.dtype))
+    zeros_x, zeros_s = jnp.zeros_like(x_f), jnp.zeros_like(s)
+    return r, g, jr[:, :num_p], jr[:, num_p:], jg[:, :num_p], jg[:, num_p:], zeros_x, zeros_x, zeros_s, zeros_s
+
+
 def _linearise(frame_fn: FrameFunction, x, s, data, constants) -> _Linearisation:
-    """Residuals and Jacobians of every frame: the function's own ``linearize`` when it has one (analytic), else
-    forward-mode automatic differentiation (P + S JVPs, shared by all frames)."""
-    num_p = x.shape[-1]
-    if getattr(frame_fn, "analytic", False):
-        out = jax.vmap(lambda x_f, d_f: frame_fn.linearize(x_f, s, d_f, constants))(x, data)
-        return _Linearisation(*out)
-
-    def per_frame(x_f, data_f):
-        def stacked(z):
-            return frame_fn(z[:num_p], z[num_p:], data_f, constants)
-
-        z = jnp.concatenate([x_f, s])
-        (r, g), pushforward = jax.linearize(stacked, z)
-        jr, jg = jax.vmap(pushforward, in_axes=1, out_axes=-1)(jnp.eye(z.shape[0], dtype=z.dtype))
-        return r, g, jr, jg
-
-    r, g, jr, jg = jax.vmap(per_frame)(x, data)
-    zeros_x, zeros_s = jnp.zeros_like(x), jnp.zeros((x.shape[0], s.shape[0]), x.dtype)
-    return _Linearisation(r, g, jr[..., :num_p], jr[..., num_p:], jg[..., :num_p], jg[..., num_p:],
-                          zeros_x, zeros_x, zeros_s, zeros_s)
+    """Residuals and Jacobians of every frame: the function's own ``linearize`` when it has one (analytic
+    derivatives, or residuals in another form such as IRLS), else :func:`linearize_by_autodiff`."""
+    if hasattr(frame_fn, "linearize"):
+        one = lambda x_f, d_f: frame_fn.linearize(x_f, s, d_f, constants)  # noqa: E731
+    else:
+        one = lambda x_f, d_f: linearize_by_autodiff(frame_fn, x_f, s, d_f, constants)  # noqa: E731
+    return _Linearisation(*jax.vmap(one)(x, data))
 
 
 def _cost(frame_fn: FrameFunction, x, s, data, constants, pose_weight, feature_weight):
@@ -156,17 +159,20 @@ def _solve_step(lin: _Linearisation, x, pose_weight, feature_weight, damping, cg
     # Preconditioner: the exact inverse of the arrowhead part (per-frame blocks, their coupling to the shared
     # variables, the shared block), by eliminating the frames first (Schur complement on the shared variables).
     # Without temporal terms this is the exact system, so one CG iteration solves it.
+    # The frame blocks are inverted explicitly (Cholesky, then its solve with the identity), once per step: CG then
+    # applies them as batched matrix products, which XLA's CPU backend runs far faster than triangular solves.
     chol_x = jnp.linalg.cholesky(block_x + jax.vmap(jnp.diag)(damp_x))
-    frame_solve = jax.vmap(lambda l, v: jax.scipy.linalg.cho_solve((l, True), v))
+    eye = jnp.eye(chol_x.shape[-1], dtype=chol_x.dtype)
+    inverse_x = jax.vmap(lambda l: jax.scipy.linalg.cho_solve((l, True), eye))(chol_x)
+    inverse_x = 0.5 * (inverse_x + jnp.swapaxes(inverse_x, -1, -2))
     num_s = block_s.shape[0]
     if num_s:
-        # (F, P, S): (A_f + D)^-1 B_f, one right-hand side at a time (XLA's CPU triangular solve is slow with many)
-        w_shared = jax.vmap(frame_solve, in_axes=(None, -1), out_axes=-1)(chol_x, b)
+        w_shared = inverse_x @ b  # (F, P, S): (A_f + D)^-1 B_f
         schur = block_s + jnp.diag(damp_s) - jnp.einsum("fps,fpt->st", b, w_shared)
         chol_s = jnp.linalg.cholesky(schur)
 
     def precondition(rx, rs):
-        wx = frame_solve(chol_x, rx)
+        wx = jnp.einsum("fpq,fq->fp", inverse_x, rx)
         if not num_s:
             return wx, rs
         zs = jax.scipy.linalg.cho_solve((chol_s, True), rs - jnp.einsum("fps,fp->s", b, wx))
