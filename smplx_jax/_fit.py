@@ -26,6 +26,8 @@ ROTATION_FIELDS = ("global_orient", "body_pose", "jaw_pose", "leye_pose", "reye_
                    "right_hand_pose")
 PART_OFFSETS = {part: sum(c for _, c in PARTS[:i]) for i, (part, _) in enumerate(PARTS)}
 MIN_TORSO_FOR_PLACEMENT = 3
+SHAPE_SAMPLE_FRAMES = 128
+"""Sequences longer than one window solve the shared betas first on this many evenly spread frames."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -358,13 +360,14 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints, config: FitConfig | None
     fit_betas = config.fit_shape and model.num_betas > 0
     single_window = num_frames <= config.window
     if fit_betas and not single_window:
-        # one shape for the whole sequence: solve it on evenly spread frames, then keep it fixed
-        sample = np.linspace(0, num_frames - 1, config.window).round().astype(int)
+        # one shape for the whole sequence: solve it on evenly spread frames, then keep it fixed. Without temporal
+        # terms the preconditioner is the exact system, so one CG iteration is the exact step.
+        sample = np.linspace(0, num_frames - 1, min(config.window, SHAPE_SAMPLE_FRAMES)).round().astype(int)
         sample_data = jax.tree_util.tree_map(lambda a: a[sample], problem.data(base))
         _, betas_j, _ = solve_sequence(problem.frame_function("full"), jnp.asarray(base[sample][:, free], dtype),
                                        jnp.asarray(betas, dtype), sample_data, problem.constants(betas),
                                        jnp.zeros(len(free), dtype), 0.0, iterations=config.iterations,
-                                       cg_iterations=config.cg_iterations)
+                                       cg_iterations=1)
         betas = np.asarray(betas_j)
     s0 = jnp.asarray(betas, dtype) if (fit_betas and single_window) else jnp.zeros((0,), dtype)
     x, s, stats_b = _solve_windows(

@@ -1,7 +1,11 @@
 """Per-frame residuals of the fit: reprojection of model keypoints into every view, robust loss, priors.
 
-The residuals are square-rooted robust costs (|r|^2 = weight * rho(|e|^2)), so that a plain Gauss-Newton solver
-minimises the robust cost; the features are the 55 kinematic joints, for the temporal smoothness term.
+The cost is the robust one: residuals sqrt(weight * rho(|e|^2)) e / |e|, whose squares sum to it. The solver
+linearises them in IRLS form instead, sqrt(weight * rho'(|e|^2)) e with the robust weight held fixed: the same
+gradient, and a Gauss-Newton model that majorises the robust cost (rho is concave), so that Levenberg-Marquardt
+takes full steps from a far start. (Differentiating the square-rooted residual itself flattens the model for errors
+beyond the robust scale and made LM crawl: 12 iterations reached what 5 now do.) The features are the 55 kinematic
+joints, for the temporal smoothness term.
 """
 
 from __future__ import annotations

@@ -27,11 +27,13 @@ FIT_STAGES = {"start": "stage 1/2: body against the triangulated skeleton",
 
 def add_fit_options(parser: argparse.ArgumentParser) -> None:
     """The fitting options shared by `fit`, `run` and `demo --real`."""
+    from smplx_jax._config import FitConfig  # light: a dataclass
+
     parser.add_argument("--model", default=None, help="SMPL-X model file (.npz/.pkl; default: the bundled open model)")
     parser.add_argument("--no-hands", action="store_true", help="do not fit the finger poses")
     parser.add_argument("--no-face", action="store_true", help="do not fit jaw, eyes and expression")
     parser.add_argument("--iterations", type=int, default=None, metavar="N",
-                        help="Levenberg-Marquardt iterations of the full solve (default: FitConfig's, 12)")
+                        help=f"Levenberg-Marquardt iterations of the full solve (default {FitConfig.iterations})")
     parser.add_argument("--smooth", type=float, default=None, metavar="W",
                         help="temporal smoothness as a multiple of the default weights (1 default, 0 none)")
     parser.add_argument("--glb", action="store_true", help="also write DIR/fit.glb, an animated skinned mesh")

@@ -159,7 +159,7 @@ def detect_videos(
     """
     from smplx_jax.io import Keypoints, save_keypoints
     from ._holistic import check_holistic
-    from ._progress import Progress
+    from smplx_jax._progress import Progress
 
     out = Path(out)
     if not videos:
@@ -190,7 +190,7 @@ def detect_videos(
     todo = [job for job in jobs if _resume.resume_point(job.folder, start, stop)[0] < stop]
 
     total = len(infos) * (stop - start)
-    progress = Progress(total, "detect", done=already) if show_progress else None
+    progress = Progress(total, "detect", unit="images", done=already) if show_progress else None
     began, detected = time.perf_counter(), 0
     if todo:
         detected = _run_jobs(todo, workers, progress, _resume.partial_dir(out) / "mediapipe.log")
