@@ -17,7 +17,7 @@ from smplx_jax._cameras import Cameras, project
 from smplx_jax._lbs import PointModel, pose_points
 from smplx_jax._params import BodyParams
 from smplx_jax._rotation import matrix_to_axis_angle
-from smplx_jax._triangulate import triangulate
+from smplx_jax._triangulate import triangulate, triangulate_leave_one_out
 
 BODY_SWAP = np.array([0, 4, 5, 6, 1, 2, 3, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17, 20, 19, 22, 21, 24, 23,
                       26, 25, 28, 27, 30, 29, 32, 31])
@@ -31,6 +31,8 @@ SWAP_RATIO = 0.6
 """A view-frame counts as swapped when the swapped labels reproject at most this fraction of the error."""
 SWAP_MIN_ERROR = 0.03
 """... and the unswapped error exceeds this fraction of the subject's height in pixels (a real swap is large)."""
+SWAP_MIN_ERROR_TWO_VIEWS = 0.005
+"""With two views a swap hides partly in the triangulation itself, so its error is smaller: this fraction."""
 SWAP_GAP_FRAMES = 6
 """Unflagged frames this close to a flagged stretch join it when mirroring still lowers their error."""
 SWAP_MIN_FRAMES = 3
@@ -57,14 +59,15 @@ def _view_error(camera: Cameras, points: np.ndarray, body: np.ndarray) -> np.nda
     return quiet_nanmedian(np.where(seen.sum(-1, keepdims=True) >= 6, error, np.nan), axis=-1)
 
 
-def detect_swaps(cameras: Cameras, body: np.ndarray, *, min_views: int = 3) -> np.ndarray:
+def detect_swaps(cameras: Cameras, body: np.ndarray) -> np.ndarray:
     """Find view-frames whose body left/right labels are swapped.
 
-    Each view is compared with the triangulation of the other views: when mirroring its labels cuts its reprojection
-    error well below the original one, and the original error is large for the subject's size, it is a candidate.
-    Greedily, frame by frame, the clearest candidate is repaired first and the others are judged again (a swapped
-    view corrupts the reference that the other views are judged by). Decisions are then cleaned over
-    time: short gaps are filled where mirroring still helps, runs shorter than ``SWAP_MIN_FRAMES`` dropped.
+    With three or more views, each view is compared with the triangulation of the other views: when mirroring its
+    labels cuts its reprojection error well below the original one, and the original error is large for the
+    subject's size, it is a candidate. Greedily, frame by frame, the clearest candidate is repaired first and the
+    others are judged again (a swapped view corrupts the reference that the other views are judged by). With two
+    views, see :func:`_detect_swaps_two_views`. Decisions are then cleaned over time: short gaps are filled where
+    mirroring still helps, runs shorter than ``SWAP_MIN_FRAMES`` dropped.
 
     Args:
         cameras: C cameras.
@@ -74,23 +77,21 @@ def detect_swaps(cameras: Cameras, body: np.ndarray, *, min_views: int = 3) -> n
     """
     num_cameras, num_frames = body.shape[:2]
     swapped = np.zeros((num_cameras, num_frames), bool)
-    if num_cameras < min_views:
+    if num_cameras < 2:
         return swapped
-    seen = body[..., 2] > 0.5
-    ys = np.where(seen, body[..., 1], 0.0)
-    height = np.where(seen.any(-1), np.max(np.where(seen, ys, -np.inf), -1) - np.min(np.where(seen, ys, np.inf), -1),
-                      np.inf)  # (C, F) subject height in pixels
+    height = _pixel_height(body)
+    if num_cameras == 2:
+        return _detect_swaps_two_views(cameras, body, height)
     current = body.copy()
     weak = np.full((num_cameras, num_frames), np.inf)  # mirrored / plain error of the first round, per view-frame
     for round_index in range(SWAP_ROUNDS):
         ratio = np.full((num_cameras, num_frames), np.inf)
+        # each view is judged against the other views only (a swapped view would pull its own reference to itself)
+        references = triangulate_leave_one_out(cameras, current, min_confidence=0.5)
         for view in range(num_cameras):
-            # judged against the other views only (a swapped view would pull its own reference towards itself)
-            others = [c for c in range(num_cameras) if c != view]
-            tri = triangulate(cameras.select([cameras.names[c] for c in others]), current[others], min_confidence=0.5)
             camera = cameras.select([cameras.names[view]])
-            plain = _view_error(camera, tri.points, current[view])
-            mirrored = _view_error(camera, tri.points, current[view][:, BODY_SWAP])
+            plain = _view_error(camera, references[view], current[view])
+            mirrored = _view_error(camera, references[view], current[view][:, BODY_SWAP])
             candidate = (mirrored < SWAP_RATIO * plain) & (plain > SWAP_MIN_ERROR * height[view]) & ~swapped[view]
             ratio[view] = np.where(candidate, mirrored / plain, np.inf)
             if round_index == 0:
@@ -107,6 +108,71 @@ def detect_swaps(cameras: Cameras, body: np.ndarray, *, min_views: int = 3) -> n
         filled = _fill_gaps(swapped[view], weak[view] < 1.0, SWAP_GAP_FRAMES)
         swapped[view] = _drop_short_runs(filled, SWAP_MIN_FRAMES)
     return swapped
+
+
+def _pixel_height(body: np.ndarray) -> np.ndarray:
+    """(C, F) the subject's height in pixels: the span of its confident body landmarks (inf where none)."""
+    seen = body[..., 2] > 0.5
+    ys = np.where(seen, body[..., 1], 0.0)
+    return np.where(seen.any(-1), np.max(np.where(seen, ys, -np.inf), -1) - np.min(np.where(seen, ys, np.inf), -1),
+                    np.inf)
+
+
+def chirality(points: np.ndarray) -> np.ndarray:
+    """(F,) how far the nose and toes lie in front of the torso (metres), for 3D body landmarks (F, 33, 3).
+
+    Front is left x up, with left from the right to the left shoulder and hip and up from the hips to the
+    shoulders: positive when the labels are the right way round, negative when left and right are exchanged (a
+    mirrored body puts its face behind itself). NaN where the torso or both cues are missing.
+    """
+    left = points[:, [11, 23]].mean(1) - points[:, [12, 24]].mean(1)
+    up = points[:, [11, 12]].mean(1) - points[:, [23, 24]].mean(1)
+    front = np.cross(left, up)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        front = front / np.linalg.norm(front, axis=-1, keepdims=True)
+        nose = np.einsum("fi,fi->f", points[:, 0] - points[:, [11, 12]].mean(1), front)
+        toes = np.einsum("fsi,fi->fs", points[:, [31, 32]] - points[:, [29, 30]], front)
+        return np.nanmean(np.concatenate([nose[:, None], toes], axis=1), axis=1)
+
+
+def _detect_swaps_two_views(cameras: Cameras, body: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """Swaps with two views: a swap shows as a triangulation that reprojects far better with one view's labels
+    mirrored; which view it is, the two views cannot say by votes, but the anatomy can: of the two skeletons (view 1
+    mirrored, or view 0), the one whose face and toes point forward (:func:`chirality`) is right."""
+    num_frames = body.shape[1]
+    plain_tri = triangulate(cameras, body, min_confidence=0.5)
+    mirrored_body = np.stack([body[0], body[1][:, BODY_SWAP]])
+    mirrored_tri = triangulate(cameras, mirrored_body, min_confidence=0.5)
+    plain = np.zeros((2, num_frames))
+    mirrored = np.zeros((2, num_frames))
+    for view in range(2):
+        camera = cameras.select([cameras.names[view]])
+        plain[view] = _view_error(camera, plain_tri.points, body[view])
+        mirrored[view] = _view_error(camera, mirrored_tri.points, mirrored_body[view])
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        plain_error, mirrored_error = np.nanmax(plain, 0), np.nanmax(mirrored, 0)
+        ratio = mirrored_error / plain_error
+        candidate = (ratio < SWAP_RATIO) & (plain_error > SWAP_MIN_ERROR_TWO_VIEWS * np.nanmin(height, 0))
+        front = chirality(mirrored_tri.points)
+    flags = _drop_short_runs(_fill_gaps(candidate, ratio < 1.0, SWAP_GAP_FRAMES), SWAP_MIN_FRAMES)
+    # one decision per stretch: the mirrored triangulation is right (front > 0) when view 1 was the swapped one,
+    # its label mirror when view 0 was
+    swapped = np.zeros((2, num_frames), bool)
+    for start, stop in _runs(flags):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            side = np.nanmedian(front[start:stop])
+        if np.isfinite(side) and side != 0:
+            swapped[1 if side > 0 else 0, start:stop] = True
+    return swapped
+
+
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) of each stretch of True."""
+    edges = np.diff(np.concatenate([[0], flags.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
 
 
 def _fill_gaps(flags: np.ndarray, allowed: np.ndarray, length: int) -> np.ndarray:

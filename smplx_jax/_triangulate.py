@@ -38,58 +38,109 @@ def _normalized(cameras: Cameras, pixels: np.ndarray) -> np.ndarray:
     return np.stack([undistort_pixels_np(K[c], dist[c], pixels[c]) for c in range(len(cameras.names))])
 
 
-def _dlt(xy: np.ndarray, weights: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Weighted DLT: xy (C, N, 2) normalised, weights (C, N), R (C,3,3), t (C,3) -> points (N, 3), NaN where the
-    views do not determine the point.
+def _view_grams(xy: np.ndarray, weights: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Each view's share of the weighted DLT normal equations: (C, N, 4, 4) from xy (C, N, 2) normalised, weights
+    (C, N), R (C, 3, 3), t (C, 3).
 
-    Each view contributes the rows x P3 - P1 and y P3 - P2 (P = [R | t]) of the linear system A [X; 1] = 0, scaled by
-    its weight; X solves the 3 x 3 normal equations of the inhomogeneous form (closed form, batched).
+    A view contributes the rows a = x P3 - P1 and b = y P3 - P2 (P = [R | t]) of the linear system A [X; 1] = 0,
+    scaled by its weight; its share is w^2 (a a^T + b b^T).
     """
     projection = np.concatenate([R, t[:, :, None]], axis=2)  # (C, 3, 4)
     row_x = xy[..., 0:1] * projection[:, None, 2, :] - projection[:, None, 0, :]  # (C, N, 4)
     row_y = xy[..., 1:2] * projection[:, None, 2, :] - projection[:, None, 1, :]
     w2 = (weights**2)[..., None, None]
-    # normal equations summed over views and both rows: gram (N, 4, 4) = sum_c w_c^2 (a a^T + b b^T)
-    gram = np.sum(w2 * (row_x[..., :, None] * row_x[..., None, :] + row_y[..., :, None] * row_y[..., None, :]), 0)
-    return _solve_3x3(gram[:, :3, :3], -gram[:, :3, 3])
+    return w2 * (row_x[..., :, None] * row_x[..., None, :] + row_y[..., :, None] * row_y[..., None, :])
+
+
+def _solve_gram(gram: np.ndarray) -> np.ndarray:
+    """Points (..., N, 3) from summed normal equations (..., N, 4, 4): the inhomogeneous DLT solution."""
+    return _solve_3x3(gram[..., :3, :3], -gram[..., :3, 3])
 
 
 def _solve_3x3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve a x = b for (N, 3, 3) a by Cramer's rule; NaN where a is (numerically) singular."""
-    c0, c1, c2 = a[:, :, 0], a[:, :, 1], a[:, :, 2]
-    det = np.einsum("ni,ni->n", c0, np.cross(c1, c2))
-    scale = np.maximum(np.einsum("nii->n", a) / 3.0, 1e-300) ** 3
+    """Solve a x = b for (..., 3, 3) a by Cramer's rule; NaN where a is (numerically) singular."""
+    c0, c1, c2 = a[..., :, 0], a[..., :, 1], a[..., :, 2]
+    det = np.einsum("...i,...i->...", c0, np.cross(c1, c2))
+    scale = np.maximum(np.einsum("...ii->...", a) / 3.0, 1e-300) ** 3
     ok = np.abs(det) > 1e-10 * scale
-    safe = np.where(ok, det, 1.0)[:, None]
-    x = np.stack([np.einsum("ni,ni->n", b, np.cross(c1, c2)), np.einsum("ni,ni->n", c0, np.cross(b, c2)),
-                  np.einsum("ni,ni->n", c0, np.cross(c1, b))], axis=-1) / safe
-    return np.where(ok[:, None], x, np.nan)
+    safe = np.where(ok, det, 1.0)[..., None]
+    x = np.stack([np.einsum("...i,...i->...", b, np.cross(c1, c2)), np.einsum("...i,...i->...", c0, np.cross(b, c2)),
+                  np.einsum("...i,...i->...", c0, np.cross(c1, b))], axis=-1) / safe
+    return np.where(ok[..., None], x, np.nan)
 
 
-def _consensus_weights(cameras, xy, pixels, confidence, R, t) -> np.ndarray:
-    """Per point, the views that agree with the best two-view triangulation (all pairs tried, as in RANSAC)."""
-    num_cameras = xy.shape[0]
+CONSENSUS_BATCH_ELEMENTS = 4_000_000
+"""Points are judged in chunks of about this many (pair x view-set x point) entries (bounded memory)."""
+
+
+def _pairs(num_cameras: int) -> np.ndarray:
+    """(P, 2) every pair of views."""
+    return np.array([(i, j) for i in range(num_cameras) for j in range(i + 1, num_cameras)], np.int64).reshape(-1, 2)
+
+
+def _consensus_chunk(cameras, pixels, confidence, grams, keep) -> np.ndarray:
+    """Weights (E, C, n) of the views each point keeps, for E view sets (``keep`` (E, C) bool): per point and set, the
+    views of the set that agree with the best two-view triangulation from the set (every pair tried, as in RANSAC).
+
+    The candidates of all pairs and their reprojection into every view are computed once and shared by the sets;
+    a set only changes which views count, so leaving each view out in turn costs little more than one
+    triangulation.
+    """
+    pairs = _pairs(confidence.shape[0])
     seen = confidence > 0
-    best_score = np.full(confidence.shape[1], -np.inf)
-    best_inliers = seen.copy()
-    for i in range(num_cameras):
-        for j in range(i + 1, num_cameras):
-            pair = np.zeros_like(confidence)
-            pair[[i, j]] = confidence[[i, j]]
-            candidate = _dlt(xy, pair, R, t)
-            error = _reprojection_error(cameras, candidate, pixels)
-            inliers = seen & (error < INLIER_PX) & (_depth(cameras, candidate) > 0)
-            # most confident agreeing views first, then the smaller error
-            count = np.maximum(inliers.sum(0), 1)
-            mean_error = np.sum(np.where(inliers, np.nan_to_num(error), 0.0), 0) / count
-            score = np.sum(np.where(inliers, confidence, 0.0), 0) - 1e-3 * mean_error
-            score = np.where(pair[i] * pair[j] > 0, score, -np.inf)
-            better = score > best_score
-            best_score = np.where(better, score, best_score)
-            best_inliers = np.where(better[None], inliers, best_inliers)
-    # points whose pairs all disagree (or two views only): keep every view, the DLT of all of them
-    fallback = ~np.isfinite(best_score) | (best_inliers.sum(0) < MIN_VIEWS)
-    return np.where(fallback[None], confidence, np.where(best_inliers, confidence, 0.0))
+    candidates = _solve_gram(grams[pairs[:, 0]] + grams[pairs[:, 1]])  # (P, n, 3)
+    error = _reprojection_error(cameras, candidates, pixels)  # (P, C, n)
+    with np.errstate(invalid="ignore"):
+        inliers = seen[None] & (error < INLIER_PX) & (_depth(cameras, candidates) > 0)
+    kept = keep.astype(np.float64)
+    # per pair and set: summed confidence of the agreeing views, their count and summed error
+    agreeing = np.einsum("pcn,ec->pen", np.where(inliers, confidence[None], 0.0), kept)
+    count = np.einsum("pcn,ec->pen", inliers.astype(np.float64), kept)
+    total_error = np.einsum("pcn,ec->pen", np.where(inliers, np.nan_to_num(error), 0.0), kept)
+    # most confident agreeing views first, then the smaller error
+    score = agreeing - 1e-3 * total_error / np.maximum(count, 1.0)
+    pair_seen = (seen[pairs[:, 0]] & seen[pairs[:, 1]])[:, None, :]  # (P, 1, n)
+    pair_kept = (keep[:, pairs[:, 0]] & keep[:, pairs[:, 1]]).T[:, :, None]  # (P, E, 1)
+    score = np.where(pair_seen & pair_kept, score, -np.inf)
+    best = np.argmax(score, axis=0)  # (E, n)
+    points = np.arange(confidence.shape[1])
+    best_score = np.take_along_axis(score, best[None], axis=0)[0]
+    best_inliers = np.moveaxis(inliers[best, :, points[None, :]], -1, 1) & keep[:, :, None]  # (E, C, n)
+    seen_kept = seen[None] & keep[:, :, None]
+    # points whose pairs all disagree (or two views only): keep every view of the set, the DLT of all of them
+    fallback = ~np.isfinite(best_score) | (best_inliers.sum(1) < MIN_VIEWS)
+    return np.where(fallback[:, None], np.where(seen_kept, confidence[None], 0.0),
+                    np.where(best_inliers, confidence[None], 0.0))
+
+
+def _triangulate_sets(cameras: Cameras, keypoints: np.ndarray, min_confidence: float, keep: np.ndarray):
+    """Shared work of :func:`triangulate` and :func:`triangulate_leave_one_out`: per view set, the consensus
+    weights (E, C, N) and their DLT points (E, N, 3), plus the flattened confidence and pixels."""
+    keypoints = np.asarray(keypoints, np.float64)
+    num_cameras = keypoints.shape[0]
+    flat = keypoints.reshape(num_cameras, -1, 3)
+    confidence = np.where(np.isfinite(flat[..., 2]) & (flat[..., 2] > min_confidence), flat[..., 2], 0.0)
+    pixels = np.nan_to_num(flat[..., :2])
+    xy = _normalized(cameras, pixels)
+    R, t = np.asarray(cameras.R, np.float64), np.asarray(cameras.t, np.float64)
+    grams = _view_grams(xy, confidence, R, t)  # (C, N, 4, 4)
+    num_points = confidence.shape[1]
+    chunk = max(1, CONSENSUS_BATCH_ELEMENTS // max(len(_pairs(num_cameras)) * max(num_cameras, len(keep)), 1))
+    weights = np.zeros((len(keep), num_cameras, num_points))
+    for start in range(0, num_points, chunk):
+        part = slice(start, start + chunk)
+        weights[:, :, part] = _consensus_chunk(cameras, pixels[:, part], confidence[:, part], grams[:, part], keep)
+    points = _solve_gram(np.einsum("ecn,cnij->enij", (weights > 0).astype(np.float64), grams))
+    return weights, points, confidence, pixels
+
+
+def _validate(cameras: Cameras, weights: np.ndarray, points: np.ndarray):
+    """NaN out points (N, 3) with fewer than two views or behind a view they use; returns (points, valid)."""
+    used = weights > 0
+    with np.errstate(all="ignore"):
+        in_front = np.all(np.where(used, _depth(cameras, points) > 0, True), axis=0)
+    valid = (used.sum(0) >= MIN_VIEWS) & in_front & np.all(np.isfinite(points), axis=-1)
+    return np.where(valid[:, None], points, np.nan), valid
 
 
 def triangulate(cameras: Cameras, keypoints: np.ndarray, *, min_confidence: float = 0.0) -> Triangulation:
@@ -102,22 +153,14 @@ def triangulate(cameras: Cameras, keypoints: np.ndarray, *, min_confidence: floa
     Returns:
         A :class:`Triangulation` whose arrays have the batch shape ``*b``.
     """
-    keypoints = np.asarray(keypoints, np.float64)
-    num_cameras = keypoints.shape[0]
-    batch = keypoints.shape[1:-1]
-    flat = keypoints.reshape(num_cameras, -1, 3)
-    confidence = np.where(np.isfinite(flat[..., 2]) & (flat[..., 2] > min_confidence), flat[..., 2], 0.0)
-    pixels = np.nan_to_num(flat[..., :2])
-    xy = _normalized(cameras, pixels)
-    R, t = np.asarray(cameras.R, np.float64), np.asarray(cameras.t, np.float64)
-    weights = _consensus_weights(cameras, xy, pixels, confidence, R, t)
-    points = _dlt(xy, weights, R, t)
+    num_cameras = np.shape(keypoints)[0]
+    batch = np.shape(keypoints)[1:-1]
+    all_views = np.ones((1, num_cameras), bool)
+    weights, points, confidence, pixels = _triangulate_sets(cameras, keypoints, min_confidence, all_views)
+    weights = weights[0]
+    points, valid = _validate(cameras, weights, points[0])
     used = weights > 0
     count = used.sum(0)
-    with np.errstate(all="ignore"):
-        in_front = np.all(np.where(used, _depth(cameras, points) > 0, True), axis=0)
-    valid = (count >= MIN_VIEWS) & in_front & np.all(np.isfinite(points), axis=-1)
-    points = np.where(valid[:, None], points, np.nan)
     mean_conf = np.where(valid, np.sum(weights, 0) / np.maximum(count, 1), 0.0)
     error = np.where(confidence > 0, _reprojection_error(cameras, np.nan_to_num(points), pixels), np.nan)
     return Triangulation(
@@ -128,11 +171,32 @@ def triangulate(cameras: Cameras, keypoints: np.ndarray, *, min_confidence: floa
     )
 
 
+def triangulate_leave_one_out(cameras: Cameras, keypoints: np.ndarray, *,
+                              min_confidence: float = 0.0) -> np.ndarray:
+    """For each view, the points triangulated from the other views only (as :func:`triangulate` of them).
+
+    Args:
+        cameras: C cameras.
+        keypoints: (C, *b, K, 3) as for :func:`triangulate`.
+        min_confidence: detections at or below this are ignored.
+    Returns:
+        (C, *b, K, 3) world points; [c] leaves view c out. NaN where the other views do not determine a point.
+    """
+    num_cameras = np.shape(keypoints)[0]
+    batch = np.shape(keypoints)[1:-1]
+    leave_out = ~np.eye(num_cameras, dtype=bool)
+    weights, points, _, _ = _triangulate_sets(cameras, keypoints, min_confidence, leave_out)
+    return np.stack([_validate(cameras, weights[c], points[c])[0] for c in range(num_cameras)]).reshape(
+        (num_cameras,) + batch + (3,))
+
+
 def _depth(cameras: Cameras, points: np.ndarray) -> np.ndarray:
+    """Camera z of points (..., N, 3) in every camera: (..., C, N)."""
     R, t = np.asarray(cameras.R, np.float64), np.asarray(cameras.t, np.float64)
-    return np.einsum("cij,nj->cni", R, points)[..., 2] + t[:, None, 2]
+    return np.einsum("cj,...nj->...cn", R[:, 2], points) + t[:, None, 2]
 
 
 def _reprojection_error(cameras: Cameras, points: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """Pixel distance (..., C, N) of points (..., N, 3) reprojected into every camera from pixels (C, N, 2)."""
     projected, _ = _project_jit(cameras, np.nan_to_num(points))
     return np.linalg.norm(np.asarray(projected, np.float64) - pixels, axis=-1)

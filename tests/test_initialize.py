@@ -13,9 +13,11 @@ import pytest
 
 import smplx_jax
 from smplx_jax._initialize import (
+    BODY_SWAP,
     BONES,
     TORSO,
     body_landmarks_rest,
+    chirality,
     detect_swaps,
     fit_shape_to_bones,
     place_globally,
@@ -129,12 +131,34 @@ def test_detect_swaps_flags_nothing_on_a_clean_sequence(clean_sequence):
     assert not found.any(), f"flagged view-frames {np.argwhere(found).tolist()} in a sequence without a swap"
 
 
-def test_detect_swaps_needs_three_views(swapped_sequence):
-    """With two views, neither can be checked against the others: nothing is flagged (and nothing crashes)."""
-    seq = swapped_sequence
+@pytest.mark.parametrize("swap_view", [0, 1])
+def test_detect_swaps_with_two_views_finds_the_swapped_view(model, swap_view):
+    """With two views there is no majority: the swap shows in the triangulation, and the anatomy (face and toes in
+    front) says which of the two views it is."""
+    seq = synthetic_sequence(model, num_cameras=4, num_frames=NUM_FRAMES, swap_view=swap_view, swap_frames=20,
+                             seed=SEED)
     two = seq.cameras.select(seq.cameras.names[:2])
     found = detect_swaps(two, seq.keypoints.body[:2])
-    assert found.shape == (2, NUM_FRAMES) and not found.any()
+    truth = seq.swapped[:2]
+    assert found.shape == (2, NUM_FRAMES)
+    missed, false = int(np.sum(truth & ~found)), int(np.sum(found & ~truth))
+    assert missed <= MAX_MISSED_SWAP_FRAMES, f"{missed} of {truth.sum()} swapped view-frames missed (view {swap_view})"
+    assert false <= MAX_FALSE_SWAP_FRAMES, f"{false} view-frames wrongly flagged, per view {found.sum(1).tolist()}"
+
+
+def test_detect_swaps_with_two_views_flags_nothing_on_a_clean_sequence(clean_sequence):
+    for pair in [(0, 1), (1, 2), (0, 2), (2, 3)]:
+        cameras = clean_sequence.cameras.select([clean_sequence.cameras.names[i] for i in pair])
+        found = detect_swaps(cameras, clean_sequence.keypoints.body[list(pair)])
+        assert not found.any(), f"views {pair}: flagged view-frames {np.argwhere(found).tolist()} without a swap"
+
+
+def test_chirality_tells_mirrored_labels_apart(clean_sequence):
+    """Positive on the true 3D landmarks (face and toes in front of the torso), negative with left and right
+    exchanged."""
+    body = np.asarray(clean_sequence.mediapipe_3d["body"])
+    assert np.all(chirality(body) > 0.05)
+    assert np.all(chirality(body[:, BODY_SWAP]) < -0.05)
 
 
 def test_repair_swaps_undoes_the_swap(swapped_sequence, clean_sequence):

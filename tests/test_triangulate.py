@@ -138,3 +138,23 @@ def test_confidence_weights_the_mean(cameras):
     keypoints = detections(cameras, points, rng)
     result = smplx_jax.triangulate(cameras, keypoints)
     np.testing.assert_allclose(result.confidence, keypoints[..., 2].mean(0), rtol=1e-12)
+
+
+def test_leave_one_out_equals_triangulating_the_other_views(cameras):
+    """Each view left out in turn, from one shared pass, is the triangulation of the remaining views, with a gross
+    outlier in one view and some points seen by too few views."""
+    from smplx_jax._triangulate import triangulate_leave_one_out
+
+    rng = np.random.default_rng(SEED + 3)
+    points = random_points(rng, (2, NUM_POINTS))
+    observed = detections(cameras, points, rng) + np.concatenate([rng.normal(0.0, 1.0, (NUM_CAMERAS, 2, NUM_POINTS, 2)),
+                                                                   np.zeros((NUM_CAMERAS, 2, NUM_POINTS, 1))], -1)
+    observed[2, 0, :5, :2] += OUTLIER_PX
+    observed[:3, 1, :3, 2] = 0.0  # seen by one view only
+    left_out = triangulate_leave_one_out(cameras, observed)
+    assert left_out.shape == (NUM_CAMERAS, 2, NUM_POINTS, 3)
+    for view in range(NUM_CAMERAS):
+        others = [c for c in range(NUM_CAMERAS) if c != view]
+        direct = smplx_jax.triangulate(cameras.select([cameras.names[c] for c in others]), observed[others])
+        np.testing.assert_allclose(left_out[view], direct.points, atol=1e-9, err_msg=f"view {view} left out")
+    assert np.isnan(left_out[:, 1, :3]).all(), "points seen by one view cannot be triangulated"
