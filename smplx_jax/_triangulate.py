@@ -88,6 +88,8 @@ def _consensus_chunk(cameras, pixels, confidence, grams, keep) -> np.ndarray:
     """
     pairs = _pairs(confidence.shape[0])
     seen = confidence > 0
+    if not len(pairs):  # one view: nothing to agree on (and nothing to triangulate)
+        return np.where(seen[None] & keep[:, :, None], confidence[None], 0.0)
     candidates = _solve_gram(grams[pairs[:, 0]] + grams[pairs[:, 1]])  # (P, n, 3)
     error = _reprojection_error(cameras, candidates, pixels)  # (P, C, n)
     with np.errstate(invalid="ignore"):

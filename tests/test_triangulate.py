@@ -158,3 +158,10 @@ def test_leave_one_out_equals_triangulating_the_other_views(cameras):
         direct = smplx_jax.triangulate(cameras.select([cameras.names[c] for c in others]), observed[others])
         np.testing.assert_allclose(left_out[view], direct.points, atol=1e-9, err_msg=f"view {view} left out")
     assert np.isnan(left_out[:, 1, :3]).all(), "points seen by one view cannot be triangulated"
+
+
+def test_one_view_triangulates_nothing(cameras):
+    rng = np.random.default_rng(SEED + 4)
+    observed = detections(cameras, random_points(rng, (NUM_POINTS,)), rng)[:1]
+    result = smplx_jax.triangulate(cameras.select(cameras.names[:1]), observed)
+    assert np.isnan(result.points).all() and np.all(result.confidence == 0)
