@@ -20,10 +20,12 @@ import numpy as np
 
 from smplx_jax import _tables
 from smplx_jax._cameras import Cameras
-from smplx_jax._mediapipe import keypoint_map, split_parts
-from smplx_jax._mediapipe_map import BODY_LANDMARK_NAMES, KIND_JOINT, KIND_POINT, PARTS
+from smplx_jax._mediapipe import split_parts
+from smplx_jax._mediapipe_map import BODY_LANDMARK_NAMES, PARTS
 from smplx_jax._model import SMPLXModel
+from smplx_jax._numpy_forward import keypoints_np, pose_np
 from smplx_jax._params import FIELDS, BodyParams
+from smplx_jax._synthetic_motion import synthetic_motion
 from smplx_jax.io import Keypoints
 from smplx_jax.io._atomic import atomic_write
 
@@ -36,22 +38,6 @@ LOOK_AT_HEIGHT = 0.9
 """Height (m) of the point the cameras aim at: about the subject's hips."""
 DISTORTION_STD = (0.04, 0.02, 0.0008, 0.0008, 0.004)
 """Standard deviation of k1 k2 p1 p2 k3: small lenses, a few pixels at the image corners."""
-
-# Motion.
-BETAS_STD = 0.8
-MODEL_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-"""Quarter turn about X taking the model's Y-up frame to the world's Z-up frame (model forward +Z -> world -Y)."""
-FOOT_JOINTS = tuple(_tables.JOINT_INDEX[n] for n in (
-    "left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel"))
-GROUND_SOFTMIN_M = 0.01
-"""Temperature (m) of the soft minimum over the foot points that puts the lower foot on the ground."""
-GROUND_SMOOTHING_S = 0.08
-"""Standard deviation (s) of the Gaussian that smooths the ground correction over time."""
-FIST_CURL = (1.2, 1.35, 0.95)
-"""Flexion (rad) of the three joints of each finger in a fist (MCP, PIP, DIP)."""
-THUMB_CURL = (0.45, 0.55, 0.6)
-HAND_CLOSURE_RANGE = (-0.15, 0.85)
-"""Hand closure s: full hand pose = mean + s (fist - mean); 0 is the model's mean hand, 1 a fist."""
 
 # Detections.
 BODY_CONFIDENCE_RANGE = (0.6, 1.0)
@@ -185,325 +171,6 @@ def ring_cameras(
         R=jnp.asarray(np.stack(rotations), dtype),
         t=jnp.asarray(np.stack(translations), dtype),
     )
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# Motion
-
-
-def _axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
-    """``(F, 3, 3)`` rotations by ``angle (F,)`` radians about the x, y or z axis."""
-    c, s = np.cos(angle), np.sin(angle)
-    out = np.zeros(angle.shape + (3, 3))
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    out[..., axis, axis] = 1.0
-    out[..., i, i], out[..., i, j], out[..., j, i], out[..., j, j] = c, -s, s, c
-    return out
-
-
-def _rotation(*factors: tuple[int, np.ndarray]) -> np.ndarray:
-    """Product of axis rotations, leftmost applied last: ``_rotation((2, a), (0, b)) = Rz(a) @ Rx(b)``."""
-    out = _axis_rotation(*factors[-1])
-    for axis, angle in reversed(factors[:-1]):
-        out = _axis_rotation(axis, angle) @ out
-    return out
-
-
-def _axis_angle(rotations: np.ndarray) -> np.ndarray:
-    return _matrix_to_axis_angle_np(rotations)
-
-
-MIRROR = np.array([1.0, -1.0, -1.0])
-"""An axis-angle rotation of the subject's left side maps to the right side's by negating y and z (the model's
-sagittal plane is x = 0)."""
-
-
-def _wave(t: np.ndarray, rng: np.random.Generator, freq_range: tuple[float, float]) -> np.ndarray:
-    """A unit sinusoid of random frequency (Hz) and phase."""
-    return np.sin(2 * np.pi * rng.uniform(*freq_range) * t + rng.uniform(0, 2 * np.pi))
-
-
-def _limb_angles(t: np.ndarray, phase: np.ndarray, rng: np.random.Generator, style: dict) -> dict[str, np.ndarray]:
-    """Axis-angles (F, 3) of one side's limb joints in the left side's convention, for gait phase ``phase``.
-
-    Model axes: x to the subject's left, y up, z forward. Hip flexion is -x, knee flexion +x, ankle plantar flexion +x,
-    the left arm lowers about -z and swings back about +x, the left elbow flexes about -y.
-    """
-    lift = ((1.0 + np.sin(phase)) / 2.0) ** 3  # 1 with the leg raised, about 0 when it stands
-    slow_arm = _wave(t, rng, (0.12, 0.3))
-    zero = np.zeros_like(t)
-    hip = _rotation((2, 0.06 + 0.03 * _wave(t, rng, (0.1, 0.3))), (0, -(0.05 + style["step"] * lift)))
-    knee = _rotation((0, 0.08 + 1.5 * style["step"] * lift))
-    ankle = _rotation((0, 0.05 + 0.25 * lift))
-    shoulder = _rotation((0, style["swing"] * np.sin(phase)), (1, 0.15 * _wave(t, rng, (0.1, 0.3))),
-                         (2, -0.95 + 0.3 * slow_arm))
-    elbow = _rotation((1, -(0.6 + 0.25 * np.sin(phase + 0.5) + 0.25 * _wave(t, rng, (0.15, 0.35)))))
-    wrist = _rotation((2, 0.15 * _wave(t, rng, (0.3, 0.6))), (0, 0.2 * _wave(t, rng, (0.2, 0.5))))
-    collar = _rotation((2, 0.05 * slow_arm))
-    return {
-        "hip": _axis_angle(hip), "knee": _axis_angle(knee), "ankle": _axis_angle(ankle),
-        "foot": np.stack([0.1 * lift, zero, zero], -1), "collar": _axis_angle(collar),
-        "shoulder": _axis_angle(shoulder), "elbow": _axis_angle(elbow), "wrist": _axis_angle(wrist),
-    }
-
-
-_BODY_SLOTS = {  # index into body_pose (joint - 1) of each side's limb joint
-    "hip": ("left_hip", "right_hip"), "knee": ("left_knee", "right_knee"), "ankle": ("left_ankle", "right_ankle"),
-    "foot": ("left_foot", "right_foot"), "collar": ("left_collar", "right_collar"),
-    "shoulder": ("left_shoulder", "right_shoulder"), "elbow": ("left_elbow", "right_elbow"),
-    "wrist": ("left_wrist", "right_wrist"),
-}
-
-
-def _body_pose(t: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Stepping in place with swinging arms, a twisting spine and a turning head.
-
-    Returns the pelvis rotation in the model frame ``(F, 3, 3)`` and ``body_pose (F, 21, 3)``.
-    """
-    phase = 2 * np.pi * rng.uniform(0.7, 1.0) * t + rng.uniform(0, 2 * np.pi)
-    style = {"step": rng.uniform(0.45, 0.75), "swing": rng.uniform(0.25, 0.45)}
-    body = np.zeros(t.shape + (_tables.NUM_BODY_JOINTS, 3))
-    for side, side_phase in enumerate((phase, phase + np.pi)):
-        angles = _limb_angles(t, side_phase, rng, style)
-        for part, names in _BODY_SLOTS.items():
-            body[:, _tables.JOINT_INDEX[names[side]] - 1] = angles[part] * (MIRROR if side else 1.0)
-    turn = _wave(t, rng, (0.15, 0.35))
-    spine_lean = 0.05 * _wave(t, rng, (0.1, 0.25))
-    for name, share in (("spine1", 0.4), ("spine2", 0.3), ("spine3", 0.3)):
-        spine = _rotation((1, share * 0.25 * np.sin(phase)), (2, share * spine_lean),
-                          (0, share * (0.1 + 0.05 * np.sin(2 * phase))))
-        body[:, _tables.JOINT_INDEX[name] - 1] = _axis_angle(spine)
-    nod = 0.12 * _wave(t, rng, (0.2, 0.5))
-    for name, share in (("neck", 0.4), ("head", 0.6)):
-        body[:, _tables.JOINT_INDEX[name] - 1] = _axis_angle(_rotation((1, share * 0.6 * turn), (0, share * nod)))
-    pelvis = _rotation((1, -0.1 * np.sin(phase)), (2, 0.04 * np.sin(phase)))
-    return pelvis, body
-
-
-def _hand_pose(model: SMPLXModel, t: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Hands opening and closing, the fingers in a short wave: ``(F, 15, 3)`` each, relative to the model's mean."""
-    fist = np.zeros((_tables.NUM_HAND_JOINTS, 3))
-    for finger in range(4):  # index, middle, pinky, ring: curl towards the palm, about -z on the left hand
-        fist[3 * finger : 3 * finger + 3, 2] = -np.asarray(FIST_CURL)
-    thumb_axis = np.array([1.0, 0.0, -1.0]) / np.sqrt(2.0)  # moves the thumb across the palm
-    fist[12:15] = np.asarray(THUMB_CURL)[:, None] * thumb_axis
-    low, high = HAND_CLOSURE_RANGE
-    hands = []
-    for side, mean in enumerate((model.hand_mean_left, model.hand_mean_right)):
-        mean = np.asarray(mean, np.float64).reshape(_tables.NUM_HAND_JOINTS, 3)
-        target = fist * (MIRROR if side else 1.0)
-        base = 2 * np.pi * rng.uniform(0.3, 0.6) * t + rng.uniform(0, 2 * np.pi)
-        finger_lag = np.array([0.0, 0.3, 0.9, 0.6, -0.4])  # index, middle, pinky, ring, thumb
-        closure = low + (high - low) * (1.0 + np.sin(base[:, None] - finger_lag)) / 2.0  # (F, 5)
-        closure = np.repeat(closure, 3, axis=1)  # (F, 15)
-        hands.append(closure[..., None] * (target - mean))
-    return hands[0], hands[1]
-
-
-def _hand_params(model: SMPLXModel, hand_pose: np.ndarray, components) -> np.ndarray:
-    """Axis-angle hand pose, or its least-squares PCA coefficients when the model uses PCA hands."""
-    if not model.use_pca:
-        return hand_pose
-    flat = hand_pose.reshape(hand_pose.shape[0], -1)
-    basis = np.asarray(components, np.float64)  # (P, 45): pose = coefficients @ basis
-    coefficients, *_ = np.linalg.lstsq(basis.T, flat.T, rcond=None)
-    return coefficients.T
-
-
-def _gaussian_smooth(signal: np.ndarray, sigma_frames: float) -> np.ndarray:
-    """Smooth a ``(F,)`` signal along time with a Gaussian (edges reflected)."""
-    if sigma_frames < 0.5 or signal.shape[0] < 2:
-        return signal
-    half = int(np.ceil(3 * sigma_frames))
-    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma_frames) ** 2)
-    kernel /= kernel.sum()
-    padded = np.pad(signal, half, mode="reflect" if signal.shape[0] > half else "edge")
-    return np.convolve(padded, kernel, mode="valid")
-
-
-def _einsum(subscripts: str, *operands: np.ndarray) -> np.ndarray:
-    return np.einsum(subscripts, *operands, optimize=True)  # contract with BLAS where possible
-
-
-def _rodrigues_np(axis_angle: np.ndarray) -> np.ndarray:
-    """``(..., 3, 3)`` rotation matrices of axis-angle vectors ``(..., 3)`` (float64 numpy)."""
-    theta = np.linalg.norm(axis_angle, axis=-1, keepdims=True)
-    axis = axis_angle / np.where(theta < 1e-12, 1.0, theta)
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    zero = np.zeros_like(x)
-    k = np.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).reshape(axis.shape[:-1] + (3, 3))
-    s, c = np.sin(theta)[..., None], np.cos(theta)[..., None]
-    return np.eye(3) + s * k + (1 - c) * (k @ k)
-
-
-def _pose_np(model: SMPLXModel, params: dict[str, np.ndarray], ids: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The 127 joints ``(F, 127, 3)``, the posed vertices ``ids`` ``(F, len(ids), 3)`` (world metres) and the joints'
-    world rotations ``(F, 55, 3, 3)``.
-
-    A float64 NumPy twin of :func:`smplx_jax.forward_keypoints` (same steps: blend shapes, joint regression,
-    Rodrigues, rigid transforms, skinning of only the vertices needed). Generating data this way costs no
-    compilation (the jitted pass takes seconds to compile on a 2-core CPU) and keeps the ground truth independent of
-    the code a fitter runs; ``tests/test_synthetic.py`` checks the two agree.
-    """
-    ids = np.asarray(ids, np.int64)
-    extra = np.asarray(model.extra_vertex_ids)
-    lmk_ids = np.asarray(model.lmk_vertex_ids)
-    needed, inverse = np.unique(np.concatenate([extra, lmk_ids.ravel(), ids]), return_inverse=True)
-    rows_extra = inverse[: extra.size]
-    rows_lmk = inverse[extra.size : extra.size + lmk_ids.size].reshape(lmk_ids.shape)
-    rows_points = inverse[extra.size + lmk_ids.size :]
-
-    def arr(x, rows=slice(None)):
-        return np.asarray(x)[rows].astype(np.float64)  # index before casting: posedirs is large
-
-    regressor = np.asarray(model.J_regressor)
-    used = np.flatnonzero(np.any(regressor != 0, axis=0))  # the regressor is sparse: a few vertices per joint
-    regressor = regressor[:, used].astype(np.float64)
-    directions = np.concatenate([np.asarray(model.shapedirs), np.asarray(model.exprdirs)], axis=-1)  # (V, 3, K)
-    coefficients = np.concatenate([params["betas"], params["expression"]], axis=-1)  # (F, K)
-    # rest_joints[f, j, c] = sum_v J[j, v] (template[v, c] + sum_k dirs[v, c, k] coefficients[f, k])
-    joint_dirs = _einsum("jv,vck->jck", regressor, arr(directions, used))
-    rest_joints = regressor @ arr(model.v_template, used) + _einsum("fk,jck->fjc", coefficients, joint_dirs)
-    v_shaped = arr(model.v_template, needed) + _einsum("fk,nck->fnc", coefficients, arr(directions, needed))
-
-    num = coefficients.shape[0]
-    hands = []
-    for side in ("left", "right"):
-        pose = params[f"{side}_hand_pose"].reshape(num, -1) @ arr(getattr(model, f"hand_components_{side}"))
-        hands.append((pose + arr(getattr(model, f"hand_mean_{side}"))).reshape(num, _tables.NUM_HAND_JOINTS, 3))
-    full = np.concatenate([params["global_orient"][:, None], params["body_pose"], params["jaw_pose"][:, None],
-                           params["leye_pose"][:, None], params["reye_pose"][:, None], *hands], axis=1)
-    rotations = _rodrigues_np(full)  # (F, 55, 3, 3)
-    features = (rotations[:, 1:] - np.eye(3)).reshape(num, _tables.NUM_POSE_BASIS)
-    posedirs = np.asarray(model.posedirs).reshape(486, model.num_vertices, 3)[:, needed].astype(np.float64)
-    v_posed = v_shaped + _einsum("fp,pnc->fnc", features, posedirs)
-
-    parents = model.parents
-    global_r = np.empty_like(rotations)
-    global_t = np.empty_like(rest_joints)
-    global_r[:, 0], global_t[:, 0] = rotations[:, 0], rest_joints[:, 0]
-    for j in range(1, len(parents)):  # parents precede their children in SMPL-X's order
-        p = parents[j]
-        global_r[:, j] = global_r[:, p] @ rotations[:, j]
-        global_t[:, j] = _einsum("fab,fb->fa", global_r[:, p], rest_joints[:, j] - rest_joints[:, p]) + global_t[:, p]
-    skin_t = global_t - _einsum("fjab,fjb->fja", global_r, rest_joints)
-    weights = arr(model.weights, needed)  # (N, 55)
-    # vertices[f, n] = sum_j w[n, j] (R_j v_posed[f, n] + t_j)
-    blended_r = _einsum("nj,fjab->fnab", weights, global_r)
-    vertices = _einsum("fnab,fnb->fna", blended_r, v_posed) + _einsum("nj,fja->fna", weights, skin_t)
-    vertices += params["transl"][:, None]
-    landmarks = _einsum("flic,li->flc", vertices[:, rows_lmk], arr(model.lmk_bary_coords))
-    joints = np.concatenate([global_t + params["transl"][:, None], vertices[:, rows_extra], landmarks], axis=1)
-    return joints, vertices[:, rows_points], global_r
-
-
-def _keypoints_np(model: SMPLXModel, params: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The 127 joints ``(F, 127, 3)``, the 553 stacked MediaPipe landmarks ``(F, 553, 3)`` (NaN where none) and the
-    direction the face looks at ``(F, 3)`` (the head's rotation applied to the model's forward +z)."""
-    table = keypoint_map(model)
-    ids = table.point_vertex_ids
-    joints, points, rotations = _pose_np(model, params, ids)
-    kind = table.kind
-    out = np.full((joints.shape[0], kind.size, 3), np.nan)
-    is_joint = kind == KIND_JOINT
-    out[:, is_joint] = joints[:, table.joint[is_joint]]
-    is_point = kind == KIND_POINT
-    if is_point.any():
-        corners = points[:, np.searchsorted(ids, table.vertices[is_point])]  # (F, P, 3 corners, 3)
-        out[:, is_point] = _einsum("fpic,pi->fpc", corners, table.weights[is_point])
-    return joints, out, rotations[:, _tables.JOINT_INDEX["head"], :, 2]
-
-
-def _matrix_to_axis_angle_np(matrix: np.ndarray) -> np.ndarray:
-    """Axis-angle ``(..., 3)`` (angle in [0, pi]) of rotation matrices, through the best-conditioned quaternion."""
-    m = matrix
-    trace = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    candidates = np.stack([
-        np.stack([1 + trace, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
-                  m[..., 1, 0] - m[..., 0, 1]], -1),
-        np.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-                  m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-        np.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
-                  1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1]], -1),
-        np.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
-                  1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1),
-    ], axis=-2)
-    best = np.argmax(np.stack([trace, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1), axis=-1)
-    quaternion = np.take_along_axis(candidates, best[..., None, None], axis=-2)[..., 0, :]
-    quaternion /= np.linalg.norm(quaternion, axis=-1, keepdims=True)
-    quaternion *= np.where(quaternion[..., :1] < 0, -1.0, 1.0)
-    norm = np.linalg.norm(quaternion[..., 1:], axis=-1, keepdims=True)
-    angle = 2 * np.arctan2(norm, quaternion[..., :1])
-    return quaternion[..., 1:] * np.where(norm < 1e-12, 2.0, angle / np.where(norm < 1e-12, 1.0, norm))
-
-
-def synthetic_motion(model: SMPLXModel, num_frames: int, *, fps: float = 30.0, seed: int = 0) -> BodyParams:
-    """A few seconds of plausible motion of a random body, in a Z-up world.
-
-    The subject steps in place while drifting slowly over the ground around the origin and turning about the world
-    vertical; arms swing against the legs and rise and fall, the spine twists, the head turns and nods, the eyes
-    look around, the jaw opens and closes, the expression varies and the hands open and close (fingers in a short
-    wave), all from smooth sinusoids within human ranges. The lower foot touches the ground z = 0.
-
-    Args:
-        model: the body model (its betas, expression and hand conventions are used: axis-angle hands relative to
-            the model's hand mean, or PCA coefficients when ``model.use_pca``).
-        num_frames: F >= 1.
-        fps: frames per second.
-        seed: random seed (body shape and motion).
-    Returns:
-        :class:`BodyParams` with leading axis F in the model's dtype; ``betas`` (drawn from N(0, 0.8²)) repeated in
-        every frame.
-    """
-    if int(num_frames) < 1:
-        raise ValueError(f"synthetic_motion: num_frames is {num_frames}, expected at least 1")
-    if not fps > 0:
-        raise ValueError(f"synthetic_motion: fps is {fps}, expected a positive frame rate")
-    num = int(num_frames)
-    rng = np.random.default_rng(seed)
-    t = np.arange(num) / float(fps)
-    betas = rng.normal(0.0, BETAS_STD, model.num_betas)
-    pelvis, body_pose = _body_pose(t, rng)
-    left_hand, right_hand = _hand_pose(model, t, rng)
-
-    turn_rate = rng.choice([-1, 1]) * rng.uniform(0.25, 0.5)  # rad/s about the world vertical
-    heading = rng.uniform(0, 2 * np.pi) + turn_rate * t + 0.2 * _wave(t, rng, (0.1, 0.2))
-    world = _axis_rotation(2, heading) @ MODEL_UP @ pelvis
-    drift = np.stack([0.35 * _wave(t, rng, (0.05, 0.15)), 0.35 * _wave(t, rng, (0.05, 0.15)), np.zeros(num)], -1)
-
-    jaw_opening = 0.05 + 0.15 * (1.0 - _wave(t, rng, (0.3, 0.7)))
-    gaze = _rotation((1, 0.15 * _wave(t, rng, (0.2, 0.5))), (0, 0.08 * _wave(t, rng, (0.2, 0.5))))
-    expression = np.stack(
-        [rng.uniform(0.5, 1.5) / (1.0 + k / 5.0) * _wave(t, rng, (0.15, 0.6)) for k in range(model.num_expression)],
-        axis=-1,
-    ).reshape(num, model.num_expression)
-    eyes = _axis_angle(gaze)
-
-    def as_params(transl):
-        fields = {
-            "betas": np.broadcast_to(betas, (num, model.num_betas)),
-            "expression": expression,
-            "global_orient": _axis_angle(world),
-            "transl": transl,
-            "body_pose": body_pose,
-            "jaw_pose": np.stack([jaw_opening, np.zeros(num), np.zeros(num)], -1),
-            "leye_pose": eyes,
-            "reye_pose": eyes,
-            "left_hand_pose": _hand_params(model, left_hand, model.hand_components_left),
-            "right_hand_pose": _hand_params(model, right_hand, model.hand_components_right),
-        }
-        return fields
-
-    # Place the pelvis over the drift path and the lower foot on the ground: joints move rigidly with transl.
-    joints, _, _ = _keypoints_np(model, as_params(drift))
-    feet = joints[:, FOOT_JOINTS, 2]
-    lowest = feet.min(axis=1)
-    soft_lowest = lowest - GROUND_SOFTMIN_M * np.log(np.exp(-(feet - lowest[:, None]) / GROUND_SOFTMIN_M).sum(1))
-    ground = _gaussian_smooth(soft_lowest, GROUND_SMOOTHING_S * fps)
-    shift = np.zeros((num, 3))
-    shift[:, :2] = drift[:, :2] - joints[:, 0, :2]
-    shift[:, 2] = -ground
-    return BodyParams(**{k: jnp.asarray(v, model.dtype) for k, v in as_params(drift + shift).items()})
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -643,7 +310,7 @@ def synthetic_sequence(
         if swap_frames < 0:
             raise ValueError(f"synthetic_sequence: swap_frames is {swap_frames}, expected a length >= 0 frames")
     params = synthetic_motion(model, num_frames, fps=fps, seed=seed)
-    joints, landmarks, facing = _keypoints_np(model, {k: np.asarray(getattr(params, k), np.float64) for k in FIELDS})
+    joints, landmarks, facing = keypoints_np(model, {k: np.asarray(getattr(params, k), np.float64) for k in FIELDS})
     rng = np.random.default_rng([seed, 1])
 
     finite = np.isfinite(landmarks).all(-1)  # (F, 553)
@@ -742,7 +409,7 @@ def save_ground_truth(path: str | Path, sequence: SyntheticSequence, *, model: S
     if model is not None:
         params = {k: np.asarray(getattr(sequence.params, k), np.float64) for k in FIELDS}
         everything = np.arange(model.num_vertices)
-        chunks = [_pose_np(model, {k: v[i : i + GT_CHUNK_FRAMES] for k, v in params.items()}, everything)[1]
+        chunks = [pose_np(model, {k: v[i : i + GT_CHUNK_FRAMES] for k, v in params.items()}, everything)[1]
                   for i in range(0, sequence.num_frames, GT_CHUNK_FRAMES)]
         arrays["vertices"] = np.concatenate(chunks).astype(np.float32)
     with atomic_write(path) as temp:

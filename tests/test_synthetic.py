@@ -16,6 +16,7 @@ import fixtures_models
 import smplx_jax
 from fixtures_models import model_folder, npz_path  # noqa: F401 (model_folder: npz_path's fixture)
 from smplx_jax import _synthetic as synthetic
+from smplx_jax import _synthetic_motion as synthetic_motion
 from smplx_jax._cameras import project
 from smplx_jax._mediapipe import mediapipe_keypoints, mediapipe_vertex_ids
 from smplx_jax._mediapipe_map import BODY_LANDMARK_NAMES
@@ -64,7 +65,7 @@ def opencv_projection(cameras, points: np.ndarray) -> np.ndarray:
 
 def test_numpy_forward_matches_library_forward(model):
     params = synthetic.synthetic_motion(model, 7, seed=5)
-    joints, landmarks = synthetic._keypoints_np(model, {k: np.asarray(getattr(params, k)) for k in FIELDS})[:2]
+    joints, landmarks = synthetic.keypoints_np(model, {k: np.asarray(getattr(params, k)) for k in FIELDS})[:2]
     ids = mediapipe_vertex_ids(model)
     output = jax.jit(lambda p: smplx_jax.forward_keypoints(model, p, ids))(params)
     reference = mediapipe_keypoints(model, output)
@@ -223,7 +224,7 @@ def test_confidences_look_like_mediapipe(noisy):
 def test_motion_is_smooth(model):
     for fps in (30.0, 60.0):
         params = synthetic.synthetic_motion(model, int(3 * fps), fps=fps, seed=7)
-        joints, _ = synthetic._keypoints_np(model, {k: np.asarray(getattr(params, k)) for k in FIELDS})[:2]
+        joints, _ = synthetic.keypoints_np(model, {k: np.asarray(getattr(params, k)) for k in FIELDS})[:2]
         acceleration = np.linalg.norm(np.diff(joints[:, :55], 2, axis=0), axis=-1) * fps**2  # m/s^2
         assert acceleration.max() < 40.0, f"fps {fps}: peak joint acceleration {acceleration.max():.1f} m/s^2"
         jerk = np.linalg.norm(np.diff(joints[:, :55], 3, axis=0), axis=-1) * fps**3
@@ -240,7 +241,7 @@ def _angle(a, b, c):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_motion_is_human(model, seed):
     params = synthetic.synthetic_motion(model, 90, seed=seed)
-    joints, _ = synthetic._keypoints_np(model, {k: np.asarray(getattr(params, k)) for k in FIELDS})[:2]
+    joints, _ = synthetic.keypoints_np(model, {k: np.asarray(getattr(params, k)) for k in FIELDS})[:2]
 
     def joint(name):
         return joints[:, JOINT_INDEX[name]]
@@ -268,7 +269,7 @@ def test_motion_is_human(model, seed):
     spine = joint("neck") - joint("pelvis")
     tilt = np.degrees(np.arccos(spine[:, 2] / np.linalg.norm(spine, axis=-1)))
     assert tilt.max() < 25, f"torso tilt {tilt.max():.0f} deg"
-    feet = joints[:, synthetic.FOOT_JOINTS, 2].min(axis=1)
+    feet = joints[:, synthetic_motion.FOOT_JOINTS, 2].min(axis=1)
     assert np.abs(feet).max() < 0.03, f"lowest foot point {feet.min():.3f}..{feet.max():.3f} m, expected ~0"
     # Heading turns about the world vertical; the subject stays near the origin.
     facing = np.cross(joint("left_hip") - joint("right_hip"), [0.0, 0.0, 1.0])
