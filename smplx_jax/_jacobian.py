@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from smplx_jax._lbs import PointModel, blend_shapes, full_pose, rigid_transforms, _landmarks
+from smplx_jax._lbs import PointModel, _landmarks, blend_shapes, full_pose, rigid_transforms
 from smplx_jax._params import BodyParams
 from smplx_jax._rotation import rodrigues, skew
 
