@@ -13,7 +13,8 @@ from test_cli_fit import NUM_CAMERAS, NUM_FRAMES, demo_run, run_cli
 
 from smplx_jax.io import load_cameras, load_keypoints
 
-SHARED = Path("/work/shared/data/pose2sim_demo")
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "pose2sim_demo"
+"""The shared real sequence, next to the repository (``../shared``), as in CI."""
 MAX_BODY_MPJPE_MM = 50.0
 
 
