@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from smplx_jax import _tables
 from smplx_jax._cameras import Cameras, project
 from smplx_jax._jacobian import pose_points_levers, rotation_jacobian
 from smplx_jax._lbs import PointModel, pose_points
@@ -207,10 +208,13 @@ def _compress(jacobian_rows, residuals):
 def _variable_runs(layout: Layout, free: tuple[int, ...]) -> tuple[tuple, ...]:
     """How the solved per-frame variables move the points, as runs of consecutive variables (static):
     ('pose', a, b) the full-pose coordinates a..b one to one; ('transl', a, b) translation axes a..b (the identity);
-    ('pca', side, a, b) hand PCA coefficients a..b of a side (through its components); ('none', n) variables whose
-    derivative is added elsewhere (expression)."""
-    pose_start = {"global_orient": 0, "body_pose": 3, "jaw_pose": 66, "leye_pose": 69, "reye_pose": 72,
-                  "left_hand_pose": 75, "right_hand_pose": 120}
+    ('pca', side, a, b) hand PCA coefficients a..b of a side (through its components); ('none', a, b) variables
+    whose derivative is added elsewhere (expression)."""
+    first_joint = {"global_orient": 0, "body_pose": 1, "jaw_pose": _tables.JOINT_INDEX["jaw"],
+                   "leye_pose": _tables.JOINT_INDEX["left_eye_smplhf"],
+                   "reye_pose": _tables.JOINT_INDEX["right_eye_smplhf"],
+                   "left_hand_pose": _tables.LEFT_HAND_JOINTS[0], "right_hand_pose": _tables.RIGHT_HAND_JOINTS[0]}
+    pose_start = {name: 3 * joint for name, joint in first_joint.items()}
     offsets = layout.offsets()
     pca = {name: len(shape) == 1 for name, shape in layout.fields if name.endswith("hand_pose")}
     targets = []
@@ -257,8 +261,9 @@ def _variable_jacobian(d_pose: Float[Array, "N 3 55 3"], points_model: PointMode
         else:
             right = run[1]
             components = points_model.hand_components_right if right else points_model.hand_components_left
-            first = 120 if right else 75
-            pieces.append(jnp.einsum("nia,ha->nih", d[..., first : first + 45], components[start:stop]))
+            first = 3 * (_tables.RIGHT_HAND_JOINTS[0] if right else _tables.LEFT_HAND_JOINTS[0])
+            hand = slice(first, first + 3 * _tables.NUM_HAND_JOINTS)
+            pieces.append(jnp.einsum("nia,ha->nih", d[..., hand], components[start:stop]))
     return jnp.concatenate(pieces, axis=-1)
 
 

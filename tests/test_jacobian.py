@@ -63,9 +63,16 @@ def test_pose_points_jacobian_matches_autodiff(model):
     assert float(jnp.abs(d_points - auto_points).max()) < JACOBIAN_TOLERANCE * scale
 
 
-@pytest.mark.parametrize("stage", ["full", "body"])
-def test_analytic_normal_equations_match_autodiff(model, stage):
-    """Compressed rows + diagonal priors give the same J^T J and J^T r as differentiating the residual vector."""
+@pytest.fixture(scope="module")
+def pca_model():
+    return smplx_jax.load_model(dtype=jnp.float64, use_pca=True, num_pca_comps=6)
+
+
+@pytest.mark.parametrize("stage, hands", [("full", "full"), ("body", "full"), ("full", "pca")])
+def test_analytic_normal_equations_match_autodiff(model, pca_model, stage, hands):
+    """Compressed rows + diagonal priors give the same J^T J and J^T r as differentiating the residual vector (the
+    latter also in IRLS form), with full and PCA hands."""
+    model = pca_model if hands == "pca" else model
     seq = synthetic_sequence(model, num_cameras=3, num_frames=3, seed=2)
     problem = smplx_jax.prepare(model, seq.cameras, seq.keypoints)
     free = np.asarray(problem.free(stage))
