@@ -123,26 +123,37 @@ def model_keypoints(constants: FrameConstants, params: BodyParams) -> tuple[Arra
     return _gather(constants, out.joints, out.points), out.joints
 
 
-def _data_residuals(keypoints, data: FrameData, constants: FrameConstants, mode: str, loss: str, scale: float,
-                    irls: bool = False):
-    """Robust data residuals of one frame: (C, K, 2) in pixels, or (33, 3) in millimetres in the 3D stage.
+def _observed_residuals(points, targets, weights, cameras: Cameras, mode: str, loss: str, scale: float, irls: bool):
+    """Robust residuals of points against what was observed of them.
 
-    With ``irls`` the residuals take the form the solver linearises, sqrt(w rho'(s)) e with the robust weight held
-    fixed (no derivative through it); otherwise sqrt(w rho(s) / s) e, whose squares sum to the robust cost.
+    mode '2d': points (K, 3), targets the detections (C, K, 2) in pixels, weights (C, K) -> (C, K, 2) pixels (a point
+    behind or too close to a camera does not count there); mode '3d': points, targets (K, 3), weights (K,) ->
+    (K, 3) millimetres. With ``irls`` the residuals take the form the solver linearises, sqrt(w rho'(s)) e with the
+    robust weight held fixed (no derivative through it); otherwise sqrt(w rho(s) / s) e, whose squares sum to the
+    robust cost.
     """
     if mode == "2d":
-        pixels, depth = project(constants.cameras, keypoints)
-        error = pixels - data.pixels
-        weights = jnp.where(depth > MIN_DEPTH_M, data.weights, 0.0)
+        pixels, depth = project(cameras, points)
+        error = pixels - targets
+        weights = jnp.where(depth > MIN_DEPTH_M, weights, 0.0)
     else:
-        error = (keypoints[constants.body_rows] - data.target_3d) * SCALE_3D_PX_PER_M
-        weights = data.weights_3d
+        error = (points - targets) * SCALE_3D_PX_PER_M
     squared = jnp.sum(error**2, axis=-1)
     if irls:
         factor = jax.lax.stop_gradient(jnp.sqrt(robust_weight(squared, loss, scale)))
     else:
         factor = robust_factor(squared, loss, scale)
     return (jnp.sqrt(weights) * factor)[..., None] * error
+
+
+def _data_residuals(keypoints, data: FrameData, constants: FrameConstants, mode: str, loss: str, scale: float,
+                    irls: bool = False):
+    """Robust data residuals of one frame: (C, K, 2) in pixels, or (33, 3) in millimetres in the 3D stage (see
+    :func:`_observed_residuals`)."""
+    if mode == "2d":
+        return _observed_residuals(keypoints, data.pixels, data.weights, constants.cameras, mode, loss, scale, irls)
+    return _observed_residuals(keypoints[constants.body_rows], data.target_3d, data.weights_3d, constants.cameras,
+                               mode, loss, scale, irls)
 
 
 def _priors(full, constants: FrameConstants):
@@ -319,22 +330,18 @@ def _frame_linearize(x, s, data: FrameData, constants: FrameConstants, *, layout
             d_keypoints = d_keypoints.at[..., columns].add(dk[..., num_shared:])
             d_features = d_features.at[..., columns].add(df[..., num_shared:])
 
+    # one keypoint's residuals depend on it alone: (C, 2) in 2D, (3,) in 3D
     if mode == "2d":
-        def point_residuals(point, pixels, weights):
-            """(C, 2) IRLS residuals of one keypoint: they depend on it alone."""
-            pix, depth = project(constants.cameras, point[None])
-            error = pix[:, 0] - pixels
-            w = jnp.where(depth[:, 0] > MIN_DEPTH_M, weights, 0.0)
-            factor = jax.lax.stop_gradient(jnp.sqrt(robust_weight(jnp.sum(error**2, axis=-1), loss, scale)))
-            return (jnp.sqrt(w) * factor)[:, None] * error
+        def point_residuals(point, target, weight):
+            return _observed_residuals(point[None], target[:, None], weight[:, None], constants.cameras, mode, loss,
+                                       scale, True)[:, 0]
 
         axes_in = (0, 1, 1)
         targets = (data.pixels, data.weights)
     else:
         def point_residuals(point, target, weight):
-            error = (point - target) * SCALE_3D_PX_PER_M
-            factor = jax.lax.stop_gradient(jnp.sqrt(robust_weight(jnp.sum(error**2), loss, scale)))
-            return jnp.sqrt(weight) * factor * error
+            return _observed_residuals(point[None], target[None], weight[None], constants.cameras, mode, loss, scale,
+                                       True)[0]
 
         axes_in = (0, 0, 0)
         targets = (data.target_3d, data.weights_3d)
