@@ -39,7 +39,6 @@ SWAP_MIN_FRAMES = 3
 """Swaps come in stretches: shorter flagged runs are taken as noise."""
 SWAP_ROUNDS = 2
 """Greedy rounds: the clearest swapped view of each frame is repaired first, then the others are judged again."""
-"""Swaps come in stretches: shorter flagged runs are taken as noise."""
 _project_jit = jax.jit(project)
 
 
@@ -176,27 +175,23 @@ def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _fill_gaps(flags: np.ndarray, allowed: np.ndarray, length: int) -> np.ndarray:
-    """Set unflagged stretches of at most ``length`` frames next to flagged ones, where ``allowed``."""
-    out = flags.copy()
+    """Set unflagged frames at most ``length`` frames from a flagged one, where ``allowed``."""
     flagged = np.flatnonzero(flags)
     if not len(flagged):
-        return out
-    for f in range(len(flags)):
-        if not flags[f] and allowed[f] and np.min(np.abs(flagged - f)) <= length:
-            out[f] = True
-    return out
+        return flags.copy()
+    frames = np.arange(len(flags))
+    after = np.searchsorted(flagged, frames).clip(max=len(flagged) - 1)
+    before = (after - 1).clip(min=0)
+    distance = np.minimum(np.abs(flagged[after] - frames), np.abs(flagged[before] - frames))
+    return flags | (allowed & (distance <= length))
 
 
 def _drop_short_runs(flags: np.ndarray, length: int) -> np.ndarray:
+    """Unset the stretches of flagged frames shorter than ``length``."""
     out = flags.copy()
-    start = None
-    for f, flag in enumerate(np.append(flags, False)):
-        if flag and start is None:
-            start = f
-        elif not flag and start is not None:
-            if f - start < length:
-                out[start:f] = False
-            start = None
+    for start, stop in _runs(flags):
+        if stop - start < length:
+            out[start:stop] = False
     return out
 
 
