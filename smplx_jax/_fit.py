@@ -357,21 +357,22 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints, config: FitConfig | None
 
     t0 = time.perf_counter()
     free = np.asarray(problem.free("full"))
+    frame_fn, data = problem.frame_function("full"), problem.data(base)
     fit_betas = config.fit_shape and model.num_betas > 0
     single_window = num_frames <= config.window
     if fit_betas and not single_window:
         # one shape for the whole sequence: solve it on evenly spread frames, then keep it fixed. Without temporal
         # terms the preconditioner is the exact system, so one CG iteration is the exact step.
         sample = np.linspace(0, num_frames - 1, min(config.window, SHAPE_SAMPLE_FRAMES)).round().astype(int)
-        sample_data = jax.tree_util.tree_map(lambda a: a[sample], problem.data(base))
-        _, betas_j, _ = solve_sequence(problem.frame_function("full"), jnp.asarray(base[sample][:, free], dtype),
+        sample_data = jax.tree_util.tree_map(lambda a: a[sample], data)
+        _, betas_j, _ = solve_sequence(frame_fn, jnp.asarray(base[sample][:, free], dtype),
                                        jnp.asarray(betas, dtype), sample_data, problem.constants(betas),
                                        jnp.zeros(len(free), dtype), 0.0, iterations=config.iterations,
                                        cg_iterations=1)
         betas = np.asarray(betas_j)
     s0 = jnp.asarray(betas, dtype) if (fit_betas and single_window) else jnp.zeros((0,), dtype)
     x, s, stats_b = _solve_windows(
-        problem.frame_function("full"), base[:, free], s0, problem.data(base), problem.constants(betas),
+        frame_fn, base[:, free], s0, data, problem.constants(betas),
         problem.smooth_weights("full"), config.smooth_joints_weight, config, config.iterations, progress, "fit")
     base[:, free] = x
     if s.shape[0]:

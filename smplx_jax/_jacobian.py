@@ -86,13 +86,14 @@ def pose_points_levers(points_model: PointModel, params: BodyParams):
     carried = jnp.sum(bone_r * v_shaped[:, None, None, :], axis=-1) + bone_t
     weights = points_model.weight_values
     vertices = jnp.sum(weights[..., None] * carried, axis=1)
+    ancestors = ancestors_inclusive(parents)
     # which joints move each bone copy, times its weight: (N, W, 55)
-    moving = jnp.asarray(ancestors_inclusive(parents), weights.dtype)[points_model.weight_joints] * weights[..., None]
+    moving = jnp.asarray(ancestors, weights.dtype)[points_model.weight_joints] * weights[..., None]
     below = jnp.sum(moving[..., None] * carried[:, :, None, :], axis=1)  # (N, 55, 3) weighted copies below joint j
     lever = below - jnp.sum(moving, axis=1)[..., None] * joints[None]
     axes = world_r @ right_jacobian(pose)  # M_j (55, 3, 3)
     # kinematic joints: p_k moves with the rotations of its strict ancestors
-    strict = jnp.asarray(ancestors_inclusive(parents) - np.eye(num_joints), weights.dtype)  # [k, j]
+    strict = jnp.asarray(ancestors - np.eye(num_joints), weights.dtype)  # [k, j]
     joint_lever = (joints[:, None, :] - joints[None, :, :]) * strict[..., None]  # (55, 55, 3)
     transl = params.transl[None, :]
     extra = vertices[points_model.extra_rows]
