@@ -124,6 +124,13 @@ def describe_machine(info: dict[str, Any]) -> str:
 # Timing and memory
 
 
+def fill_defaults(args, quick: dict[str, Any], full: dict[str, Any]) -> None:
+    """Give every option the user left unset (None) its value from ``quick`` (with ``--quick``) or ``full``."""
+    for key, value in (quick if args.quick else full).items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
+
+
 def time_call(fn: Callable[[], Any], repeats: int) -> dict[str, Any]:
     """Time ``fn``: ``first_s`` (trace + compile + one run), then ``median_s`` of ``repeats`` later calls (``times``).
 
