@@ -290,7 +290,7 @@ def fit_config(parts: str = "face", **overrides):
 def synthetic_case(model, *, views: int, frames: int, seed: int = 0, **options):
     """A synthetic sequence of the bundled model (quality-bar corruptions unless ``options`` say otherwise) and the
     seconds it took to generate."""
-    from smplx_jax._synthetic import synthetic_sequence
+    from smplx_jax.evaluation import synthetic_sequence
 
     start = time.perf_counter()
     sequence = synthetic_sequence(model, num_cameras=views, num_frames=frames, seed=seed, **options)

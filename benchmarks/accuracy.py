@@ -1,9 +1,9 @@
 """Accuracy of ``smplx_jax.fit`` on synthetic sequences: MPJPE / PA-MPJPE over detection noise and camera counts.
 
-Each case is a synthetic sequence of the bundled open model (``smplx_jax._synthetic.synthetic_sequence``) with the
+Each case is a synthetic sequence of the bundled open model (``smplx_jax.evaluation.synthetic_sequence``) with the
 quality-bar corruptions (5% gross outliers, hands missing in a third of the frames, one view swapped left/right for
 20 frames; ``--clean`` removes them) and Gaussian pixel noise of the given standard deviation per axis. The same seed
-gives the same motion, cameras and corruptions at every noise level. Metrics (``smplx_jax._metrics.evaluate``):
+gives the same motion, cameras and corruptions at every noise level. Metrics (``smplx_jax.evaluation.evaluate``):
 body = the 55 kinematic joints, world coordinates; hands = 21 joints per hand after wrist alignment (both hands
 averaged); PA = per-frame similarity Procrustes; acceleration error in mm per frame^2; reprojection error = median
 over frames and views of the mean pixel error of the body keypoints used.
@@ -25,7 +25,7 @@ import _common  # noqa: E402
 import numpy as np  # noqa: E402
 
 import smplx_jax  # noqa: E402
-from smplx_jax._metrics import evaluate  # noqa: E402
+from smplx_jax.evaluation import evaluate  # noqa: E402
 
 FULL = {"noise": [0.0, 2.0, 5.0, 10.0], "views": [2, 4, 8], "frames": 100, "budget_s": None}
 QUICK = {"noise": [0.0, 2.0, 5.0, 10.0], "views": [2, 4], "frames": 40, "budget_s": 600.0}

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import _common  # noqa: E402  (benchmarks/ is on sys.path: the scripts run from it)
-from smplx_jax._metrics import mpjpe
+from smplx_jax.evaluation import mpjpe
 from smplx_jax._residuals import model_keypoints
 from smplx_jax.solvers import solve_sequence
 

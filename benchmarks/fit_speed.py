@@ -1,6 +1,6 @@
 """Fit speed: frames per second of ``smplx_jax.fit`` against views, frames and parts, beside baselines on the same data.
 
-Each row fits a synthetic sequence of the bundled open model (``smplx_jax._synthetic.synthetic_sequence``: a ring
+Each row fits a synthetic sequence of the bundled open model (``smplx_jax.evaluation.synthetic_sequence``: a ring
 of cameras, 2.5 px noise, 5% gross outliers, hands missing in a third of the frames, one view swapped left/right for
 20 frames) with the default :class:`smplx_jax.FitConfig` and the parts chosen. Three sweeps around a reference case
 (``--ref-views`` views, ``--ref-frames`` frames, body + hands + face): views, frames (longer sequences run in the
@@ -33,7 +33,7 @@ import baselines  # noqa: E402
 import numpy as np  # noqa: E402
 
 import smplx_jax  # noqa: E402
-from smplx_jax._metrics import pa_mpjpe  # noqa: E402
+from smplx_jax.evaluation import pa_mpjpe  # noqa: E402
 
 FULL = {"views": [2, 4, 8, 16], "frames": [100, 1000, 10000], "parts": ["body", "hands", "face"], "ref_views": 4,
         "ref_frames": 100, "repeats": 3, "scipy_frames": 20, "optimistix_frames": 4, "budget_s": None}

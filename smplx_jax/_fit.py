@@ -9,22 +9,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from smplx_jax import _tables
-from smplx_jax._cameras import Cameras
 from smplx_jax._config import FitConfig
 from smplx_jax._initialize import detect_swaps, fit_shape_to_bones, place_globally, repair_swaps
-from smplx_jax._lbs import pose_points, select_points
-from smplx_jax._mediapipe import LandmarkSelector, keypoint_map
-from smplx_jax._mediapipe_map import KIND_JOINT, KIND_NONE, KIND_POINT, MEDIAPIPE_FOR_IBUG_17_67, PARTS
-from smplx_jax._model import SMPLXModel
-from smplx_jax._params import BodyParams
 from smplx_jax._residuals import FrameConstants, FrameData, Layout, frame_function, model_keypoints
-from smplx_jax._triangulate import triangulate
+from smplx_jax.cameras import Cameras, project_jit, triangulate
+from smplx_jax.landmarks import (KIND_JOINT, KIND_NONE, KIND_POINT, MEDIAPIPE_FOR_IBUG_17_67, PART_OFFSETS,
+                                 LandmarkSelector, keypoint_map, stack_parts)
+from smplx_jax.model import BodyParams, SMPLXModel, pose_points, select_points
+from smplx_jax.model import tables as _tables
 from smplx_jax.solvers import solve_sequence
 
 ROTATION_FIELDS = ("global_orient", "body_pose", "jaw_pose", "leye_pose", "reye_pose", "left_hand_pose",
                    "right_hand_pose")
-PART_OFFSETS = {part: sum(c for _, c in PARTS[:i]) for i, (part, _) in enumerate(PARTS)}
 MIN_TORSO_FOR_PLACEMENT = 3
 SHAPE_SAMPLE_FRAMES = 128
 """Sequences longer than one window solve the shared betas first on this many evenly spread frames."""
@@ -106,7 +102,7 @@ def _point_rows(table, vertex_ids: np.ndarray, landmarks: np.ndarray) -> np.ndar
 
 def _stack_parts(keypoints) -> np.ndarray:
     """(C, F, 553, 3) from the four Holistic parts."""
-    return np.concatenate([keypoints.body, keypoints.left_hand, keypoints.right_hand, keypoints.face], axis=2)
+    return stack_parts(keypoints.parts())
 
 
 def _observation_weights(stacked: np.ndarray, chosen: np.ndarray, config: FitConfig) -> np.ndarray:
@@ -410,9 +406,7 @@ def _all_keypoints(constants: FrameConstants, params: BodyParams):
 
 def _reprojection_error(cameras: Cameras, body_3d: np.ndarray, body_2d: np.ndarray, threshold: float) -> np.ndarray:
     """(F, C) mean pixel distance between projected model body keypoints and confident detections."""
-    from smplx_jax._triangulate import _project_jit
-
-    projected, depth = _project_jit(cameras, jnp.asarray(body_3d))  # (F, C, 33, 2)
+    projected, depth = project_jit(cameras, jnp.asarray(body_3d))  # (F, C, 33, 2)
     error = np.linalg.norm(np.asarray(projected) - np.moveaxis(body_2d[..., :2], 0, 1), axis=-1)
     seen = np.moveaxis(body_2d[..., 2], 0, 1) > threshold
     count = seen.sum(-1)

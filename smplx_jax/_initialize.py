@@ -13,11 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from smplx_jax._cameras import Cameras, project
-from smplx_jax._lbs import PointModel, pose_points
-from smplx_jax._params import BodyParams
-from smplx_jax._rotation import matrix_to_axis_angle
-from smplx_jax._triangulate import triangulate, triangulate_leave_one_out
+from smplx_jax.cameras import Cameras, project_jit, triangulate, triangulate_leave_one_out
+from smplx_jax.model import BodyParams, PointModel, matrix_to_axis_angle, pose_points
 
 BODY_SWAP = np.array([0, 4, 5, 6, 1, 2, 3, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17, 20, 19, 22, 21, 24, 23,
                       26, 25, 28, 27, 30, 29, 32, 31])
@@ -39,7 +36,6 @@ SWAP_MIN_FRAMES = 3
 """Swaps come in stretches: shorter flagged runs are taken as noise."""
 SWAP_ROUNDS = 2
 """Greedy rounds: the clearest swapped view of each frame is repaired first, then the others are judged again."""
-_project_jit = jax.jit(project)
 
 
 def quiet_nanmedian(values: np.ndarray, axis: int) -> np.ndarray:
@@ -51,7 +47,7 @@ def quiet_nanmedian(values: np.ndarray, axis: int) -> np.ndarray:
 
 def _view_error(camera: Cameras, points: np.ndarray, body: np.ndarray) -> np.ndarray:
     """Median reprojection error (px) of one view's confident body landmarks per frame: (F,), NaN if < 6 seen."""
-    projected, _ = _project_jit(camera, jnp.asarray(np.nan_to_num(points)))
+    projected, _ = project_jit(camera, jnp.asarray(np.nan_to_num(points)))
     error = np.linalg.norm(np.asarray(projected)[:, 0] - body[..., :2], axis=-1)
     seen = (body[..., 2] > 0.5) & np.all(np.isfinite(points), axis=-1)
     error = np.where(seen, error, np.nan)

@@ -3,6 +3,10 @@
 On a terminal the line is redrawn in place (at most every ``TTY_INTERVAL_S``, and by a background ticker while the
 work is inside one long call, so the elapsed time keeps moving); when stderr is a file or a pipe, a full line is
 written at the start, at most every ``LOG_INTERVAL_S`` after that, and at the end. ``quiet=True`` writes nothing.
+
+A top-level leaf module, not part of a floor: ``detect`` (a long detection run) and ``cli`` (fits, videos) both draw
+it, and it imports nothing of smplx_jax, so neither arrow points up. It is terminal output, not file I/O, so it does
+not belong in ``io``.
 """
 
 from __future__ import annotations

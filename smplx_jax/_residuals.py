@@ -19,11 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from smplx_jax import _tables
-from smplx_jax._cameras import Cameras, project
-from smplx_jax._jacobian import pose_points_levers, rotation_jacobian
-from smplx_jax._lbs import PointModel, pose_points
-from smplx_jax._params import BodyParams
+from smplx_jax.cameras import Cameras, project
+from smplx_jax.model import BodyParams, PointModel, pose_points, pose_points_levers, rotation_jacobian
+from smplx_jax.model import tables as _tables
 from smplx_jax.solvers._levenberg import linearize_by_autodiff
 
 SCALE_3D_PX_PER_M = 1000.0

@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from smplx_jax._cameras import Cameras, project, undistort_pixels_np, undistort_points
+from smplx_jax.cameras import Cameras, project, undistort_points
+from smplx_jax.cameras._cameras import undistort_pixels_np
 
 PROJECT_TOL_PX = 1e-3  # the bound against cv2.projectPoints
 UNDISTORT_TOL = 1e-9  # normalised units (about 2e-6 px at f = 2000)

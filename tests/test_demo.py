@@ -45,7 +45,7 @@ def test_demo_writes_its_files_and_prints_metrics(demo):
 def test_overlay_video(demo, tmp_path):
     """The overlay writer on the demo's fit (ground-truth meshes stand in for the fitted ones)."""
     import smplx_jax
-    from smplx_jax.commands.demo import write_overlay_video
+    from smplx_jax.cli._demo import write_overlay_video
 
     folder = demo["folder"]
     with np.load(folder / "fit.npz") as fit, np.load(folder / "gt.npz") as gt:

@@ -128,7 +128,7 @@ def test_missing_mediapipe_says_how_to_install(monkeypatch):
 
 
 def test_importing_detection_does_not_import_mediapipe():
-    code = "import sys, smplx_jax.detect, smplx_jax.commands.detect; print('mediapipe' in sys.modules)"
+    code = "import sys, smplx_jax.detect, smplx_jax.cli._detect; print('mediapipe' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert result.stdout.strip() == "False"
 

@@ -24,10 +24,8 @@ import pytest
 
 import smplx_jax
 from smplx_jax._initialize import repair_swaps
-from smplx_jax._mediapipe import keypoint_map
-from smplx_jax._mediapipe_map import KIND_JOINT
-from smplx_jax._metrics import acceleration_error, evaluate, mpjpe
-from smplx_jax._synthetic import synthetic_sequence
+from smplx_jax.evaluation import acceleration_error, evaluate, mpjpe, synthetic_sequence
+from smplx_jax.landmarks import KIND_JOINT, keypoint_map
 from smplx_jax.solvers import second_difference, sequence_cost, solve_sequence
 
 # The quality bars.

@@ -24,9 +24,8 @@ from smplx_jax._initialize import (
     procrustes,
     repair_swaps,
 )
-from smplx_jax._mediapipe import LandmarkSelector, keypoint_map
-from smplx_jax._mediapipe_map import KIND_POINT
-from smplx_jax._synthetic import synthetic_sequence
+from smplx_jax.evaluation import synthetic_sequence
+from smplx_jax.landmarks import KIND_POINT, LandmarkSelector, keypoint_map
 
 RIGID_TOL = 1e-9
 """Procrustes and placement on exact data (float64)."""

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from smplx_jax._cameras import Cameras, project
+from smplx_jax.cameras import Cameras, project
 from smplx_jax.io import check_image_sizes, load_cameras, match_cameras, rescale_cameras, save_cameras
 from test_cameras import random_cameras
 

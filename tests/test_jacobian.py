@@ -6,10 +6,8 @@ import numpy as np
 import pytest
 
 import smplx_jax
-from smplx_jax._jacobian import pose_points_jacobian, right_jacobian
-from smplx_jax._lbs import full_pose
-from smplx_jax._rotation import rodrigues
-from smplx_jax._synthetic import synthetic_sequence
+from smplx_jax.evaluation import synthetic_sequence
+from smplx_jax.model import full_pose, pose_points_jacobian, right_jacobian, rodrigues
 from smplx_jax.solvers._levenberg import _linearise
 
 JACOBIAN_TOLERANCE = 1e-9

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from smplx_jax import _metrics
-from smplx_jax._metrics import acceleration_error, evaluate, mpjpe, pa_mpjpe, procrustes_align, pve
+from smplx_jax.evaluation import _metrics
+from smplx_jax.evaluation import acceleration_error, evaluate, mpjpe, pa_mpjpe, procrustes_align, pve
 
 EXACT = 1e-9  # float64 arithmetic on metre-scale values
 NUM_JOINTS_OUT = 127

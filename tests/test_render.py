@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from smplx_jax._render import draw_keypoints, project_vertices, put_label, rasterize, render_mesh, tile_views
+from smplx_jax.viz import draw_keypoints, project_vertices, put_label, rasterize, render_mesh, tile_views
 
 HEIGHT, WIDTH = 120, 160
 K = np.array([[100.0, 0.0, 80.0], [0.0, 100.0, 60.0], [0.0, 0.0, 1.0]])
@@ -229,7 +229,7 @@ def scene(tmp_path_factory):
     import synthetic_model
 
     import smplx_jax
-    from smplx_jax._cameras import Cameras
+    from smplx_jax.cameras import Cameras
     from smplx_jax.io import save_cameras, save_fit
 
     folder = tmp_path_factory.mktemp("render")

@@ -15,13 +15,11 @@ import pytest
 import fixtures_models
 import smplx_jax
 from fixtures_models import model_folder, npz_path  # noqa: F401 (model_folder: npz_path's fixture)
-from smplx_jax import _synthetic as synthetic
-from smplx_jax import _synthetic_motion as synthetic_motion
-from smplx_jax._cameras import project
-from smplx_jax._mediapipe import mediapipe_keypoints, mediapipe_vertex_ids
-from smplx_jax._mediapipe_map import BODY_LANDMARK_NAMES
-from smplx_jax._params import FIELDS
-from smplx_jax._tables import JOINT_INDEX
+from smplx_jax.cameras import project
+from smplx_jax.evaluation import _synthetic as synthetic
+from smplx_jax.evaluation import _synthetic_motion as synthetic_motion
+from smplx_jax.landmarks import BODY_LANDMARK_NAMES, mediapipe_keypoints, mediapipe_vertex_ids
+from smplx_jax.model import FIELDS, tables
 
 FORWARD_TOL_M = 1e-9  # NumPy twin vs the jitted forward, float64
 PIXEL_TOL = 2e-3  # detections are stored as float32: ~1e-4 px at 2000 px, plus OpenCV's float64 round-off
@@ -199,13 +197,13 @@ def test_swap_is_where_asked(model):
 def test_face_is_seen_only_from_the_front(noisy):
     # The head's world rotation from the kinematic chain pelvis -> spine1..3 -> neck -> head (axis-angles composed).
     params = noisy.params
-    chain = [np.asarray(params.global_orient)] + [np.asarray(params.body_pose)[:, JOINT_INDEX[n] - 1]
+    chain = [np.asarray(params.global_orient)] + [np.asarray(params.body_pose)[:, tables.JOINT_INDEX[n] - 1]
                                                   for n in ("spine1", "spine2", "spine3", "neck", "head")]
     head = np.broadcast_to(np.eye(3), (noisy.num_frames, 3, 3))
     for rotation in chain:
         head = head @ np.stack([cv2.Rodrigues(r)[0] for r in rotation])
     facing = head[..., 2]  # the model's forward +z
-    to_camera = np.asarray(noisy.cameras.centers)[:, None] - noisy.joints[None, :, JOINT_INDEX["head"]]
+    to_camera = np.asarray(noisy.cameras.centers)[:, None] - noisy.joints[None, :, tables.JOINT_INDEX["head"]]
     cosine = np.sum(to_camera * facing[None], -1) / np.linalg.norm(to_camera, axis=-1)
     seen = (noisy.keypoints.face[..., 2] > 0).any(-1)  # (C, F)
     assert seen[cosine > 0.5].mean() > 0.95, "a camera in front of the face sees it"
@@ -244,7 +242,7 @@ def test_motion_is_human(model, seed):
     joints, _ = synthetic.keypoints_np(model, {k: np.asarray(getattr(params, k)) for k in FIELDS})[:2]
 
     def joint(name):
-        return joints[:, JOINT_INDEX[name]]
+        return joints[:, tables.JOINT_INDEX[name]]
 
     for side in ("left", "right"):
         knee = 180 - _angle(joint(f"{side}_hip"), joint(f"{side}_knee"), joint(f"{side}_ankle"))
@@ -300,7 +298,7 @@ def test_cameras_see_the_subject(noisy):
     body = noisy.keypoints.body
     seen = (body[..., 2] > 0).mean(axis=(1, 2))
     assert seen.min() > 0.9, f"fraction of body landmarks inside each image: {seen}"
-    truth = opencv_projection(cameras, noisy.joints[:, [JOINT_INDEX["head"], JOINT_INDEX["left_ankle"]]])
+    truth = opencv_projection(cameras, noisy.joints[:, [tables.JOINT_INDEX["head"], tables.JOINT_INDEX["left_ankle"]]])
     assert np.all(truth[..., 0, 1] < truth[..., 1, 1]), "the head must be above the feet in the image (y down)"
     assert tuple(np.asarray(cameras.image_size)[0]) == (1080, 1920)
     landscape = synthetic.ring_cameras(3, image_size=(1920, 1080), seed=1)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import smplx_jax
-from smplx_jax._synthetic import ring_cameras
+from smplx_jax.evaluation import ring_cameras
 
 EXACT_TOL_M = 1e-6
 """Noiseless detections, distorted lenses: iterated undistortion and the DLT are exact to far below a micron."""
@@ -143,7 +143,7 @@ def test_confidence_weights_the_mean(cameras):
 def test_leave_one_out_equals_triangulating_the_other_views(cameras):
     """Each view left out in turn, from one shared pass, is the triangulation of the remaining views, with a gross
     outlier in one view and some points seen by too few views."""
-    from smplx_jax._triangulate import triangulate_leave_one_out
+    from smplx_jax.cameras import triangulate_leave_one_out
 
     rng = np.random.default_rng(SEED + 3)
     points = random_points(rng, (2, NUM_POINTS))

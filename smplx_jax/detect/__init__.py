@@ -1,23 +1,22 @@
-"""Detection: MediaPipe Holistic over synchronized multi-view videos, main-subject tracking, resume, pictures.
+"""Detection: MediaPipe Holistic over synchronized multi-view videos, main-subject tracking, resume.
 
+Imports the io and landmarks floors and `smplx_jax._progress` only (pictures of detections are drawn by `viz`).
 Importing this package does not import MediaPipe; only running detection does (the optional `[detect]` extra).
 """
 
 from ._detect import DetectSettings, DetectSummary, detect_videos
-from ._draw import draw_keypoints, render_detections
 from ._subject import SubjectTracker, subject_score
-from ._video import parse_frame_range, parse_rotations, probe_video, resolve_frame_range
+from ._video import parse_frame_range, parse_rotations, probe_video, read_frame, resolve_frame_range
 
 __all__ = [
     "DetectSettings",
     "DetectSummary",
     "SubjectTracker",
     "detect_videos",
-    "draw_keypoints",
     "parse_frame_range",
     "parse_rotations",
     "probe_video",
-    "render_detections",
+    "read_frame",
     "resolve_frame_range",
     "subject_score",
 ]

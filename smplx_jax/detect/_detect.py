@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from smplx_jax.landmarks import PART_NAMES, PART_SIZES
+
 from . import _resume, _video
 from ._subject import Landmarks, SubjectTracker
 
@@ -44,7 +46,7 @@ class DetectSummary:
     """What a detection run did."""
 
     keypoints: object
-    """The `smplx_jax.io.Keypoints` written."""
+    """The `smplx_jax.landmarks.Keypoints` written."""
     frames_detected: int
     """Images detected in this run (not taken from resume files)."""
     seconds: float
@@ -81,8 +83,7 @@ def to_original_pixels(part: np.ndarray, detector_size: tuple[int, int], size: t
 
 
 def _empty_chunk(count: int) -> dict[str, np.ndarray]:
-    sizes = {"body": 33, "left_hand": 21, "right_hand": 21, "face": 478}
-    return {part: np.zeros((count, sizes[part], 3)) for part in _resume.PARTS}
+    return {part: np.zeros((count, PART_SIZES[part], 3)) for part in PART_NAMES}
 
 
 def _detect_view(job: _ViewJob) -> int:
@@ -106,7 +107,7 @@ def _detect_view(job: _ViewJob) -> int:
             row = index - chunk_first
             if person is not None:
                 detector_size = (image.shape[1], image.shape[0])
-                for part in _resume.PARTS:
+                for part in PART_NAMES:
                     chunk[part][row] = to_original_pixels(getattr(person, part), detector_size, job.video.size,
                                                           job.rotation)
             if row + 1 == len(chunk["body"]):
@@ -157,9 +158,11 @@ def detect_videos(
     Returns:
         A `DetectSummary`; the keypoints are (C, F, K, 3) x, y pixels and confidence, missing = 0.
     """
-    from smplx_jax.io import Keypoints, save_keypoints
-    from ._holistic import check_holistic
     from smplx_jax._progress import Progress
+    from smplx_jax.io import save_keypoints
+    from smplx_jax.landmarks import Keypoints
+
+    from ._holistic import check_holistic
 
     out = Path(out)
     if not videos:
@@ -203,7 +206,7 @@ def detect_videos(
         camera_names=tuple(info.name for info in infos),
         fps=float(infos[0].fps),
         image_size=np.array([info.size for info in infos], dtype=np.int64),
-        **{part: np.stack([view[part] for view in views]).astype(np.float32) for part in _resume.PARTS},
+        **{part: np.stack([view[part] for view in views]).astype(np.float32) for part in PART_NAMES},
     )
     save_keypoints(keypoints, out)
     shutil.rmtree(_resume.partial_dir(out), ignore_errors=True)

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-PARTS = ("body", "left_hand", "right_hand", "face")
+from smplx_jax.landmarks import PART_NAMES
+
 FORMAT_VERSION = 1
 
 
@@ -86,7 +87,7 @@ def save_chunk(folder: Path, first: int, arrays: dict[str, np.ndarray], track: n
     path = _chunk_path(folder, first)
     temporary = path.with_name(path.name + ".tmp")
     with open(temporary, "wb") as file:
-        np.savez(file, track=track, **{part: arrays[part].astype(np.float32) for part in PARTS})
+        np.savez(file, track=track, **{part: arrays[part].astype(np.float32) for part in PART_NAMES})
     os.replace(temporary, path)
 
 
@@ -96,9 +97,9 @@ def load_view(folder: Path, start: int, stop: int) -> dict[str, np.ndarray]:
     done = sum(count for _, count in chunks)
     if done != stop - start:
         raise RuntimeError(f"{folder}: chunks cover {done} of frames {start}..{stop - 1}")
-    pieces: dict[str, list[np.ndarray]] = {part: [] for part in PARTS}
+    pieces: dict[str, list[np.ndarray]] = {part: [] for part in PART_NAMES}
     for first, count in chunks:
         with np.load(_chunk_path(folder, first)) as data:
-            for part in PARTS:
+            for part in PART_NAMES:
                 pieces[part].append(data[part][:count])
-    return {part: np.concatenate(pieces[part]) for part in PARTS}
+    return {part: np.concatenate(pieces[part]) for part in PART_NAMES}

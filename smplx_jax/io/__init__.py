@@ -1,12 +1,17 @@
-"""File formats: calibrations, keypoints and results (readers validate and name the file, camera and field)."""
+"""File formats: calibrations, keypoints and results (readers validate and name the file, camera and field).
+
+Imports the model, cameras and landmarks floors only. ``Keypoints`` is the landmarks floor's type, re-exported here
+because ``load_keypoints`` returns it.
+"""
 
 from smplx_jax.io._animated_glb import save_animated_glb
 from smplx_jax.io._atomic import atomic_write
 from smplx_jax.io._calibration import load_cameras, save_cameras
-from smplx_jax.io._keypoints import Keypoints, load_keypoints, save_keypoints
+from smplx_jax.io._keypoints import load_keypoints, save_keypoints
 from smplx_jax.io._matching import check_image_sizes, match_cameras, rescale_cameras
 from smplx_jax.io._openpose import load_openpose
 from smplx_jax.io._results import full_pose, load_fit, save_amass, save_fit, save_mesh
+from smplx_jax.landmarks import Keypoints
 
 __all__ = [
     "Keypoints",

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smplx_jax._cameras import Cameras
+from smplx_jax.cameras import Cameras
 from smplx_jax.io._camera_checks import as_array, build_cameras, check_rotation, rodrigues_to_matrix
 
 INTRINSICS_NAME = "intri.yml"

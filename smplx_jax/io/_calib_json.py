@@ -14,7 +14,7 @@ import json
 
 import numpy as np
 
-from smplx_jax._cameras import Cameras
+from smplx_jax.cameras import Cameras
 from smplx_jax.io._atomic import atomic_write
 from smplx_jax.io._camera_checks import build_cameras
 

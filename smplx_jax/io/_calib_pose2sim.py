@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import tomllib
 
-from smplx_jax._cameras import Cameras
+from smplx_jax.cameras import Cameras
 from smplx_jax.io._camera_checks import build_cameras, rodrigues_to_matrix
 
 TOML_KEYS = ("size", "matrix", "distortions", "rotation", "translation")

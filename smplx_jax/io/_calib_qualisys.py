@@ -20,7 +20,7 @@ import xml.etree.ElementTree as ElementTree
 
 import numpy as np
 
-from smplx_jax._cameras import Cameras
+from smplx_jax.cameras import Cameras
 from smplx_jax.io._camera_checks import as_array, build_cameras, check_rotation
 
 SUBPIXELS_PER_PIXEL = 64  # Qualisys sensor coordinates are in 1/64 pixel

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from smplx_jax._cameras import Cameras
+from smplx_jax.cameras import Cameras
 from smplx_jax.io._calib_easymocap import EXTRINSICS_NAME, INTRINSICS_NAME, read_easymocap
 from smplx_jax.io._calib_json import read_json_cameras, write_json_cameras
 from smplx_jax.io._calib_pose2sim import read_pose2sim_toml

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from smplx_jax._cameras import NUM_DISTORTION, Cameras
+from smplx_jax.cameras import NUM_DISTORTION, Cameras
 
 ROTATION_TOL = 1e-5  # max |RᵀR - I| and |det R - 1| accepted for a rotation matrix read from a file
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from smplx_jax._cameras import Cameras
-from smplx_jax.io._keypoints import Keypoints
+from smplx_jax.cameras import Cameras
+from smplx_jax.landmarks import Keypoints
 
 
 def match_cameras(cameras: Cameras, keypoints: Keypoints, *, by_order: bool = False) -> Cameras:

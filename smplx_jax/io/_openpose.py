@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smplx_jax.io._keypoints import PART_SIZES, Keypoints
+from smplx_jax.landmarks import PART_SIZES, Keypoints
 from smplx_jax.io._openpose_table import (BODY_FROM_BODY25, BODY_FROM_FACE70, FACE_FROM_IBUG68, NUM_BODY25,
                                           NUM_OPENPOSE_FACE, NUM_OPENPOSE_HAND)
 

@@ -7,13 +7,15 @@ import sys
 import time
 from pathlib import Path
 
+from smplx_jax.landmarks import PART_OFFSETS
+
 HELP = "Draw the fitted mesh (and detected/reprojected keypoints) over each input video: tiled mp4 and/or PNG."
 
 DETECTION_COLOR = (0, 220, 0)  # BGR green: MediaPipe detections
 REPROJECTION_COLOR = (0, 0, 255)  # BGR red: the fitted model's keypoints projected into the view
 DETECTION_THRESHOLD = 0.3
 """Detections with a lower confidence are not drawn."""
-FACE_START = 33 + 21 + 21
+FACE_START = PART_OFFSETS["face"]
 """Index of the first face landmark in the stacked body, left hand, right hand, face keypoints."""
 JOINT_MISMATCH_WARN_M = 0.01
 """Warn when the fit's stored joints and the re-posed model's joints differ by more than this (wrong --model)."""
@@ -71,10 +73,9 @@ def _scaled_camera(cameras, index: int, scale: float):
 
 def _detections(keypoints, view: int, frame: int):
     """(N, 2) pixels and (N,) confidences of one view's detections at one frame (all parts)."""
-    import numpy as np
+    from smplx_jax.landmarks import stack_parts
 
-    parts = [getattr(keypoints, name)[view, frame] for name in ("body", "left_hand", "right_hand", "face")]
-    stacked = np.concatenate(parts)
+    stacked = stack_parts({part: array[view, frame] for part, array in keypoints.parts().items()})
     return stacked[:, :2], stacked[:, 2]
 
 
@@ -82,9 +83,9 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from smplx_jax._render import draw_keypoints, project_vertices, put_label, render_mesh, tile_views
-    from smplx_jax.commands._posing import load_matching_model, pose_sequence
+    from smplx_jax.cli._posing import load_matching_model, pose_sequence
     from smplx_jax.io import atomic_write, check_image_sizes, load_cameras, load_fit, load_keypoints
+    from smplx_jax.viz import draw_keypoints, project_vertices, put_label, render_mesh, tile_views
 
     if args.out is None and args.png is None:
         raise ValueError("nothing to write: pass --out overlay.mp4 and/or --png still.png")

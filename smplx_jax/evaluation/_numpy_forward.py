@@ -6,10 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from smplx_jax import _tables
-from smplx_jax._mediapipe import keypoint_map
-from smplx_jax._mediapipe_map import KIND_JOINT, KIND_POINT
-from smplx_jax._model import SMPLXModel
+from smplx_jax.landmarks import KIND_JOINT, KIND_POINT, keypoint_map
+from smplx_jax.model import SMPLXModel, tables
 
 
 def _einsum(subscripts: str, *operands: np.ndarray) -> np.ndarray:
@@ -61,11 +59,11 @@ def pose_np(model: SMPLXModel, params: dict[str, np.ndarray], ids: np.ndarray) -
     hands = []
     for side in ("left", "right"):
         pose = params[f"{side}_hand_pose"].reshape(num, -1) @ arr(getattr(model, f"hand_components_{side}"))
-        hands.append((pose + arr(getattr(model, f"hand_mean_{side}"))).reshape(num, _tables.NUM_HAND_JOINTS, 3))
+        hands.append((pose + arr(getattr(model, f"hand_mean_{side}"))).reshape(num, tables.NUM_HAND_JOINTS, 3))
     full = np.concatenate([params["global_orient"][:, None], params["body_pose"], params["jaw_pose"][:, None],
                            params["leye_pose"][:, None], params["reye_pose"][:, None], *hands], axis=1)
     rotations = rodrigues_np(full)  # (F, 55, 3, 3)
-    features = (rotations[:, 1:] - np.eye(3)).reshape(num, _tables.NUM_POSE_BASIS)
+    features = (rotations[:, 1:] - np.eye(3)).reshape(num, tables.NUM_POSE_BASIS)
     posedirs = np.asarray(model.posedirs).reshape(486, model.num_vertices, 3)[:, needed].astype(np.float64)
     v_posed = v_shaped + _einsum("fp,pnc->fnc", features, posedirs)
 
@@ -102,7 +100,7 @@ def keypoints_np(model: SMPLXModel, params: dict[str, np.ndarray]) -> tuple[np.n
     if is_point.any():
         corners = points[:, np.searchsorted(ids, table.vertices[is_point])]  # (F, P, 3 corners, 3)
         out[:, is_point] = _einsum("fpic,pi->fpc", corners, table.weights[is_point])
-    return joints, out, rotations[:, _tables.JOINT_INDEX["head"], :, 2]
+    return joints, out, rotations[:, tables.JOINT_INDEX["head"], :, 2]
 
 
 def matrix_to_axis_angle_np(matrix: np.ndarray) -> np.ndarray:

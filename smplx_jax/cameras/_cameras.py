@@ -129,6 +129,10 @@ def project(cameras: Cameras,
     return _apply_intrinsics(xy_distorted, _per_camera(cameras.K, batch_ndim)), depth
 
 
+project_jit = jax.jit(project)
+"""`project` compiled once (shared by every caller that projects NumPy arrays outside a traced function)."""
+
+
 @eqx.filter_jit
 def undistort_points(cameras: Cameras, pixels: Float[Array, "*b C N 2"], *,
                      num_iterations: int = UNDISTORT_ITERATIONS) -> Float[Array, "*b C N 2"]:

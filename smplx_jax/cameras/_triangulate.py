@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
 import numpy as np
 
-from smplx_jax._cameras import Cameras, project, undistort_pixels_np
+from smplx_jax.cameras._cameras import Cameras, project_jit, undistort_pixels_np
 
-_project_jit = jax.jit(project)
 MIN_VIEWS = 2
 INLIER_PX = 20.0
 """A view agrees with a candidate point when it reprojects within this many pixels."""
@@ -200,5 +198,5 @@ def _depth(cameras: Cameras, points: np.ndarray) -> np.ndarray:
 
 def _reprojection_error(cameras: Cameras, points: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     """Pixel distance (..., C, N) of points (..., N, 3) reprojected into every camera from pixels (C, N, 2)."""
-    projected, _ = _project_jit(cameras, np.nan_to_num(points))
+    projected, _ = project_jit(cameras, np.nan_to_num(points))
     return np.linalg.norm(np.asarray(projected, np.float64) - pixels, axis=-1)

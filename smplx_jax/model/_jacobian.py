@@ -15,9 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from smplx_jax._lbs import PointModel, _landmarks, blend_shapes, full_pose, rigid_transforms
-from smplx_jax._params import BodyParams
-from smplx_jax._rotation import rodrigues, skew
+from smplx_jax.model._lbs import PointModel, _landmarks, blend_shapes, full_pose, rigid_transforms
+from smplx_jax.model._params import BodyParams
+from smplx_jax.model._rotation import rodrigues, skew
 
 SMALL_ANGLE_SQUARED = 1e-8
 

@@ -14,7 +14,7 @@ DETECTIONS_META = "keypoints.json"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from smplx_jax.commands.fit import add_fit_options
+    from smplx_jax.cli._fit import add_fit_options
 
     parser.add_argument("--calib", required=True, type=Path,
                         help="calibration (our JSON, Pose2Sim TOML, EasyMocap folder, Qualisys .qca.txt)")
@@ -73,9 +73,9 @@ def _check_pairing(cameras, names: list[str], by_order: bool) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import smplx_jax
-    from smplx_jax.commands import render
-    from smplx_jax.commands.fit import (as_dtype, enable_compilation_cache, fit_cameras, fit_config, parts_text,
-                                        run_fit, summary, write_outputs)
+    from smplx_jax.cli import _render as render
+    from smplx_jax.cli._fit import (as_dtype, enable_compilation_cache, fit_cameras, fit_config, parts_text,
+                                    run_fit, summary, write_outputs)
     from smplx_jax.detect import parse_frame_range
     from smplx_jax.io import load_cameras
 

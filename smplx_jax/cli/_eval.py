@@ -41,7 +41,7 @@ def _fit_vertices(args: argparse.Namespace, fit: dict, gt: dict):
         return fit.get("vertices")
     if "global_orient" not in fit:
         return None
-    from smplx_jax.commands._posing import load_matching_model, pose_sequence
+    from smplx_jax.cli._posing import load_matching_model, pose_sequence
     from smplx_jax.io import load_fit
 
     full = load_fit(args.fit)
@@ -67,7 +67,7 @@ def _to_json(value):
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from smplx_jax._metrics import evaluate, format_table
+    from smplx_jax.evaluation import evaluate, format_table
 
     if args.json is not None and not args.json.parent.is_dir():
         raise FileNotFoundError(f"--json {args.json}: folder {args.json.parent} does not exist; create it first")

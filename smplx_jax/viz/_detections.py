@@ -1,4 +1,4 @@
-"""Pictures of detections, for a person to check: landmarks drawn on a video frame, all views side by side.
+"""Pictures of detections, for a person to check: Holistic landmarks drawn on a video frame, all views side by side.
 
 Colours (BGR): the subject's left side blue, right side orange, the middle white, face points green. Connections
 are MediaPipe's (pose_connections.py, hands_connections.py of mediapipe 0.10.21).
@@ -7,10 +7,11 @@ are MediaPipe's (pose_connections.py, hands_connections.py of mediapipe 0.10.21)
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 
 import cv2
 import numpy as np
+
+from smplx_jax.landmarks import PART_NAMES, Keypoints
 
 POSE_CONNECTIONS = (
     (0, 1), (1, 2), (2, 3), (3, 7), (0, 4), (4, 5), (5, 6), (6, 8), (9, 10), (11, 12), (11, 13), (13, 15), (15, 17),
@@ -42,8 +43,8 @@ def _point(xy: np.ndarray, scale: float) -> tuple[int, int]:
     return int(round((xy[0] + 0.5) * scale - 0.5)), int(round((xy[1] + 0.5) * scale - 0.5))
 
 
-def draw_keypoints(image: np.ndarray, body: np.ndarray, left_hand: np.ndarray, right_hand: np.ndarray,
-                   face: np.ndarray, *, scale: float = 1.0) -> np.ndarray:
+def draw_holistic(image: np.ndarray, body: np.ndarray, left_hand: np.ndarray, right_hand: np.ndarray,
+                  face: np.ndarray, *, scale: float = 1.0) -> np.ndarray:
     """Draw one frame's landmarks (each (K, 3) pixels + confidence) on a copy of a BGR image resized by `scale`."""
     canvas = image.copy()
     thickness = max(1, int(round(canvas.shape[0] / 400)))
@@ -62,33 +63,32 @@ def draw_keypoints(image: np.ndarray, body: np.ndarray, left_hand: np.ndarray, r
     return canvas
 
 
-def render_detections(videos: Sequence[str | Path], keypoints, frame: int, *, video_frame: int | None = None,
-                      tile_height: int = TILE_HEIGHT) -> np.ndarray:
+def render_detections(images: Sequence[np.ndarray], keypoints: Keypoints, frame: int, *,
+                      video_frame: int | None = None, tile_height: int = TILE_HEIGHT) -> np.ndarray:
     """All views of keypoint frame `frame` side by side, with their detections drawn and a label each.
 
     Args:
-        videos: the video files the keypoints came from, in the keypoints' camera order.
-        keypoints: a `smplx_jax.io.Keypoints`.
+        images: the video frame of every view (BGR), in the keypoints' camera order (read them with
+            `smplx_jax.detect.read_frame`).
+        keypoints: a `smplx_jax.landmarks.Keypoints`.
         frame: frame index into the keypoints.
-        video_frame: the matching frame index in the videos (default `frame`; add the start of `--frames`).
+        video_frame: the matching frame index in the videos, for the labels (default `frame`; add the start of
+            `--frames`).
         tile_height: height of each view in the picture.
     Returns:
         A BGR image (tile_height, sum of tile widths, 3).
     """
-    from ._video import probe_video, read_frame
-
-    if len(videos) != keypoints.num_cameras:
-        raise ValueError(f"{len(videos)} videos for {keypoints.num_cameras} cameras in the keypoints; expected equal")
+    if len(images) != keypoints.num_cameras:
+        raise ValueError(f"{len(images)} images for {keypoints.num_cameras} cameras in the keypoints; expected equal")
     if not 0 <= frame < keypoints.num_frames:
         raise ValueError(f"frame {frame}: expected 0 <= frame < {keypoints.num_frames} (frames in the keypoints)")
     video_frame = frame if video_frame is None else video_frame
     tiles = []
-    for camera, path in enumerate(videos):
-        image = read_frame(probe_video(path), video_frame)
+    for camera, image in enumerate(images):
         scale = tile_height / image.shape[0]
         image = cv2.resize(image, (int(round(image.shape[1] * scale)), tile_height), interpolation=cv2.INTER_AREA)
-        parts = {part: getattr(keypoints, part)[camera, frame] for part in ("body", "left_hand", "right_hand", "face")}
-        tile = draw_keypoints(image, **parts, scale=scale)
+        parts = {part: getattr(keypoints, part)[camera, frame] for part in PART_NAMES}
+        tile = draw_holistic(image, **parts, scale=scale)
         found = [name for name, key in (("body", "body"), ("L hand", "left_hand"), ("R hand", "right_hand"),
                                         ("face", "face")) if (parts[key][:, 2] > 0).any()]
         label = f"{keypoints.camera_names[camera]} frame {video_frame}: {', '.join(found) or 'nothing'}"

@@ -18,16 +18,13 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from smplx_jax import _tables
-from smplx_jax._cameras import Cameras
-from smplx_jax._mediapipe import split_parts
-from smplx_jax._mediapipe_map import BODY_LANDMARK_NAMES, PARTS
-from smplx_jax._model import SMPLXModel
-from smplx_jax._numpy_forward import keypoints_np, pose_np
-from smplx_jax._params import FIELDS, BodyParams
-from smplx_jax._synthetic_motion import synthetic_motion
-from smplx_jax.io import Keypoints
-from smplx_jax.io._atomic import atomic_write
+from smplx_jax.cameras import Cameras
+from smplx_jax.evaluation._numpy_forward import keypoints_np, pose_np
+from smplx_jax.evaluation._synthetic_motion import synthetic_motion
+from smplx_jax.io import atomic_write
+from smplx_jax.landmarks import (BODY_LANDMARK_NAMES, NUM_BODY_LANDMARKS, NUM_HAND_LANDMARKS, PART_NAMES, PART_SLICES,
+                                 Keypoints, split_parts)
+from smplx_jax.model import FIELDS, BodyParams, SMPLXModel, tables
 
 # Cameras.
 DEFAULT_IMAGE_SIZE = (1080, 1920)
@@ -189,19 +186,10 @@ def _body_swap_permutation() -> np.ndarray:
     return np.array([names.index(mirrored(n)) for n in names])
 
 
-def _part_slices() -> dict[str, slice]:
-    """Where each Holistic part lies among the 553 stacked landmarks."""
-    slices, start = {}, 0
-    for part, count in PARTS:
-        slices[part] = slice(start, start + count)
-        start += count
-    return slices
-
-
 def _faces_camera(cameras: Cameras, joints: np.ndarray, facing: np.ndarray) -> np.ndarray:
     """``(C, F)`` bool: the face (looking along ``facing (F, 3)``, unit) turns less than ``MAX_FACE_ANGLE_DEG`` away
     from the camera (a face detector needs to see it; the back of the head gives no face landmarks)."""
-    nose = joints[:, _tables.JOINT_INDEX["nose"]]
+    nose = joints[:, tables.JOINT_INDEX["nose"]]
     rotation, translation = np.asarray(cameras.R, np.float64), np.asarray(cameras.t, np.float64)
     centers = -np.einsum("cji,cj->ci", rotation, translation)  # -R^T t
     to_camera = centers[:, None, :] - nose[None]
@@ -236,7 +224,7 @@ def _dropout_mask(rng: np.random.Generator, num_frames: int, fraction: float) ->
 
 
 def _project_np(cameras: Cameras, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """NumPy twin of :func:`smplx_jax._cameras.project` (same conventions, float64): points ``(F, N, 3)`` ->
+    """NumPy twin of :func:`smplx_jax.cameras.project` (same conventions, float64): points ``(F, N, 3)`` ->
     pixels ``(C, F, N, 2)`` and depth ``(C, F, N)``."""
     rotation, translation = np.asarray(cameras.R, np.float64), np.asarray(cameras.t, np.float64)
     intrinsics, dist = np.asarray(cameras.K, np.float64), np.asarray(cameras.dist, np.float64)
@@ -318,15 +306,15 @@ def synthetic_sequence(
     size = np.asarray(cameras.image_size, np.float64)[:, None, None, :]
     inside = ((pixels >= 0) & (pixels <= size - 1)).all(-1)
     visible = finite[None] & (depth > MIN_DEPTH_M) & inside  # (C, F, 553)
-    visible[..., _part_slices()["face"]] &= _faces_camera(cameras, joints, facing)[..., None]
+    visible[..., PART_SLICES["face"]] &= _faces_camera(cameras, joints, facing)[..., None]
 
     shape = (num_views, num_frames)
-    parts = _part_slices()
+    parts = PART_SLICES
     confidence = np.zeros(visible.shape)
     body = parts["body"]
-    body_conf = rng.uniform(*BODY_CONFIDENCE_RANGE, shape + (33,))
-    low = rng.uniform(size=shape + (33,)) < LOW_CONFIDENCE_RATE
-    confidence[..., body] = np.where(low, rng.uniform(0.05, 0.5, shape + (33,)), body_conf)
+    body_conf = rng.uniform(*BODY_CONFIDENCE_RANGE, shape + (NUM_BODY_LANDMARKS,))
+    low = rng.uniform(size=shape + (NUM_BODY_LANDMARKS,)) < LOW_CONFIDENCE_RATE
+    confidence[..., body] = np.where(low, rng.uniform(0.05, 0.5, shape + (NUM_BODY_LANDMARKS,)), body_conf)
     hand_missing = {}
     for part in ("left_hand", "right_hand"):
         confidence[..., parts[part]] = rng.uniform(*HAND_CONFIDENCE_RANGE, shape)[..., None]
@@ -361,8 +349,9 @@ def synthetic_sequence(
         swapped[swap_view, first : first + length] = True
     order = np.arange(visible.shape[-1])
     order[body] = _body_swap_permutation()
-    order[parts["left_hand"]], order[parts["right_hand"]] = (np.arange(21) + parts["right_hand"].start,
-                                                           np.arange(21) + parts["left_hand"].start)
+    hand = np.arange(NUM_HAND_LANDMARKS)
+    order[parts["left_hand"]] = hand + parts["right_hand"].start
+    order[parts["right_hand"]] = hand + parts["left_hand"].start
     stacked = np.concatenate([detected, confidence[..., None], outlier[..., None]], -1)
     stacked = np.where(swapped[..., None, None], stacked[..., order, :], stacked)
     hands = np.stack([hand_missing["left_hand"], hand_missing["right_hand"]], -1)
@@ -373,7 +362,7 @@ def synthetic_sequence(
         camera_names=tuple(cameras.names),
         fps=float(fps),
         image_size=np.asarray(cameras.image_size, np.int64),
-        **{part: np.ascontiguousarray(detections[part]) for part, _ in PARTS},
+        **{part: np.ascontiguousarray(detections[part]) for part in PART_NAMES},
     )
     outlier_parts = split_parts(stacked[..., 3:4] > 0.5)
     return SyntheticSequence(

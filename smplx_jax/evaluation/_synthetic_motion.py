@@ -10,16 +10,14 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from smplx_jax import _tables
-from smplx_jax._model import SMPLXModel
-from smplx_jax._numpy_forward import keypoints_np, matrix_to_axis_angle_np
-from smplx_jax._params import BodyParams
+from smplx_jax.evaluation._numpy_forward import keypoints_np, matrix_to_axis_angle_np
+from smplx_jax.model import BodyParams, SMPLXModel, tables
 
 # Motion.
 BETAS_STD = 0.8
 MODEL_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 """Quarter turn about X taking the model's Y-up frame to the world's Z-up frame (model forward +Z -> world -Y)."""
-FOOT_JOINTS = tuple(_tables.JOINT_INDEX[n] for n in (
+FOOT_JOINTS = tuple(tables.JOINT_INDEX[n] for n in (
     "left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel"))
 GROUND_SOFTMIN_M = 0.01
 """Temperature (m) of the soft minimum over the foot points that puts the lower foot on the ground."""
@@ -102,27 +100,27 @@ def _body_pose(t: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.
     """
     phase = 2 * np.pi * rng.uniform(0.7, 1.0) * t + rng.uniform(0, 2 * np.pi)
     style = {"step": rng.uniform(0.45, 0.75), "swing": rng.uniform(0.25, 0.45)}
-    body = np.zeros(t.shape + (_tables.NUM_BODY_JOINTS, 3))
+    body = np.zeros(t.shape + (tables.NUM_BODY_JOINTS, 3))
     for side, side_phase in enumerate((phase, phase + np.pi)):
         angles = _limb_angles(t, side_phase, rng, style)
         for part, names in _BODY_SLOTS.items():
-            body[:, _tables.JOINT_INDEX[names[side]] - 1] = angles[part] * (MIRROR if side else 1.0)
+            body[:, tables.JOINT_INDEX[names[side]] - 1] = angles[part] * (MIRROR if side else 1.0)
     turn = _wave(t, rng, (0.15, 0.35))
     spine_lean = 0.05 * _wave(t, rng, (0.1, 0.25))
     for name, share in (("spine1", 0.4), ("spine2", 0.3), ("spine3", 0.3)):
         spine = _rotation((1, share * 0.25 * np.sin(phase)), (2, share * spine_lean),
                           (0, share * (0.1 + 0.05 * np.sin(2 * phase))))
-        body[:, _tables.JOINT_INDEX[name] - 1] = _axis_angle(spine)
+        body[:, tables.JOINT_INDEX[name] - 1] = _axis_angle(spine)
     nod = 0.12 * _wave(t, rng, (0.2, 0.5))
     for name, share in (("neck", 0.4), ("head", 0.6)):
-        body[:, _tables.JOINT_INDEX[name] - 1] = _axis_angle(_rotation((1, share * 0.6 * turn), (0, share * nod)))
+        body[:, tables.JOINT_INDEX[name] - 1] = _axis_angle(_rotation((1, share * 0.6 * turn), (0, share * nod)))
     pelvis = _rotation((1, -0.1 * np.sin(phase)), (2, 0.04 * np.sin(phase)))
     return pelvis, body
 
 
 def _hand_pose(model: SMPLXModel, t: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Hands opening and closing, the fingers in a short wave: ``(F, 15, 3)`` each, relative to the model's mean."""
-    fist = np.zeros((_tables.NUM_HAND_JOINTS, 3))
+    fist = np.zeros((tables.NUM_HAND_JOINTS, 3))
     for finger in range(4):  # index, middle, pinky, ring: curl towards the palm, about -z on the left hand
         fist[3 * finger : 3 * finger + 3, 2] = -np.asarray(FIST_CURL)
     thumb_axis = np.array([1.0, 0.0, -1.0]) / np.sqrt(2.0)  # moves the thumb across the palm
@@ -130,7 +128,7 @@ def _hand_pose(model: SMPLXModel, t: np.ndarray, rng: np.random.Generator) -> tu
     low, high = HAND_CLOSURE_RANGE
     hands = []
     for side, mean in enumerate((model.hand_mean_left, model.hand_mean_right)):
-        mean = np.asarray(mean, np.float64).reshape(_tables.NUM_HAND_JOINTS, 3)
+        mean = np.asarray(mean, np.float64).reshape(tables.NUM_HAND_JOINTS, 3)
         target = fist * (MIRROR if side else 1.0)
         base = 2 * np.pi * rng.uniform(0.3, 0.6) * t + rng.uniform(0, 2 * np.pi)
         finger_lag = np.array([0.0, 0.3, 0.9, 0.6, -0.4])  # index, middle, pinky, ring, thumb

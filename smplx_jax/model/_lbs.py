@@ -12,10 +12,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from smplx_jax import _tables
-from smplx_jax._model import SMPLXModel
-from smplx_jax._params import BodyParams
-from smplx_jax._rotation import rodrigues
+from smplx_jax.model import _tables
+from smplx_jax.model._model import SMPLXModel
+from smplx_jax.model._params import BodyParams
+from smplx_jax.model._rotation import rodrigues
 
 
 class BodyOutput(eqx.Module):

@@ -34,16 +34,15 @@ def pose_sequence(model, params: dict):
     import numpy as np
 
     import smplx_jax
-    from smplx_jax._mediapipe import mediapipe_keypoints
+    from smplx_jax.landmarks import find_keypoint_map, mediapipe_landmarks
 
     num_frames = params["global_orient"].shape[0]
-    has_map = model.mediapipe_map is not None
+    has_map = find_keypoint_map(model) is not None
 
     def pose(model, params):
         output = smplx_jax.forward(model, params)
         if has_map:
-            parts = mediapipe_keypoints(model, output)
-            points = jnp.concatenate([parts[name] for name in ("body", "left_hand", "right_hand", "face")], axis=-2)
+            points = mediapipe_landmarks(model, output)
         else:
             points = output.joints
         return output.vertices, points, output.joints

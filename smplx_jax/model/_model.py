@@ -1,4 +1,7 @@
-"""The SMPL-X body model as an immutable pytree, and the loader for the official files and the bundled open model."""
+"""The SMPL-X body model as an immutable pytree, and the loader for the official files and the bundled open model.
+
+The model records the file it was read from (``path``); what other data belongs to that file, such as the MediaPipe
+landmark map, is found by the floors that own it (``smplx_jax.landmarks.keypoint_map``)."""
 
 from __future__ import annotations
 
@@ -12,12 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from smplx_jax import _tables
-from smplx_jax._mediapipe_map import KeypointMap, load_keypoint_map
+from smplx_jax.model import _tables
 
 BUNDLED_MODEL = "open_smplx.npz"
 """File name of the open body model shipped in ``smplx_jax/data`` (built by ``tools/build_open_model.py``)."""
-BUNDLED_KEYPOINT_MAP = "open_model_mediapipe_map.json"
 OFFICIAL_SHAPE_SPACE_DIM = 300
 OFFICIAL_OLD_SHAPE_SPACE_DIM = 10
 NUM_HAND_POSE = _tables.NUM_HAND_JOINTS * 3  # 45
@@ -59,8 +60,11 @@ class SMPLXModel(eqx.Module):
     use_pca: bool = eqx.field(static=True)
     flat_hand_mean: bool = eqx.field(static=True)
     name: str = eqx.field(static=True)
+    """File name of the model (provenance)."""
     sha256: str = eqx.field(static=True)
-    mediapipe_map: KeypointMap | None = eqx.field(static=True)
+    """SHA-256 of the model file (provenance)."""
+    path: str = eqx.field(static=True)
+    """The file the model was loaded from (absolute), where files that accompany it are looked up."""
 
     @property
     def num_vertices(self) -> int:
@@ -193,8 +197,13 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def bundled_model_path() -> Path:
+    """Where the bundled open body model lies (``smplx_jax/data/open_smplx.npz``), whether or not it exists."""
+    return Path(str(resources.files("smplx_jax") / "data" / BUNDLED_MODEL))
+
+
 def _bundled_path() -> Path:
-    path = Path(str(resources.files("smplx_jax") / "data" / BUNDLED_MODEL))
+    path = bundled_model_path()
     if not path.exists():
         raise FileNotFoundError(
             f"the bundled open body model {path} is missing; rebuild it with `python tools/build_open_model.py` "
@@ -226,8 +235,7 @@ def load_model(
     Returns:
         An immutable :class:`SMPLXModel`.
     """
-    bundled = path is None
-    path = _bundled_path() if bundled else Path(path)
+    path = _bundled_path() if path is None else Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: model file not found")
     if path.is_dir():
@@ -285,15 +293,6 @@ def load_model(
     if extra.min() < 0 or extra.max() >= num_vertices:
         raise ValueError(f"{path}: key 'extra_vertex_ids' indexes vertices outside 0..{num_vertices - 1}")
 
-    if bundled:
-        map_path = path.with_name(BUNDLED_KEYPOINT_MAP)
-        mediapipe_map = load_keypoint_map(map_path, num_vertices) if map_path.exists() else None
-    elif num_vertices == _tables.SMPLX_NUM_VERTICES:
-        mediapipe_map = load_keypoint_map(None, num_vertices)
-    else:
-        sidecar = path.with_suffix(".mediapipe.json")
-        mediapipe_map = load_keypoint_map(sidecar, num_vertices) if sidecar.exists() else None
-
     if use_pca:
         comps_l = hands["hands_componentsl"][:num_pca_comps]
         comps_r = hands["hands_componentsr"][:num_pca_comps]
@@ -326,5 +325,5 @@ def load_model(
         flat_hand_mean=bool(flat_hand_mean),
         name=path.name,
         sha256=file_sha256(path),
-        mediapipe_map=mediapipe_map,
+        path=str(path.resolve()),
     )

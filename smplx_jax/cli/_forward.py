@@ -21,7 +21,7 @@ def run(args: argparse.Namespace) -> int:
     import trimesh
 
     import smplx_jax
-    from smplx_jax.io._atomic import atomic_write
+    from smplx_jax.io import atomic_write
 
     out = Path(args.out)
     if out.suffix.lower() not in (".obj", ".ply"):

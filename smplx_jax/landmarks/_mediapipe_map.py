@@ -1,6 +1,6 @@
 """Where MediaPipe Holistic's landmarks lie on a body model: one table entry per landmark.
 
-MediaPipe Holistic gives 33 body (pose) landmarks, 21 per hand and 478 face landmarks (468 mesh + 10 iris). Each
+One entry per landmark of MediaPipe Holistic's layout (``_layout``: 33 body, 21 per hand, 478 face). Each
 entry is a model joint (one of the 127 output joints), a barycentric point on the mesh, or nothing. The table for the
 official SMPL-X topology is built here from SMPL-X's joints and its 51 embedded iBUG-68 face landmarks (points 17-67);
 the bundled open model ships its own table (``smplx_jax/data/open_model_mediapipe_map.json``).
@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-PARTS = (("body", 33), ("left_hand", 21), ("right_hand", 21), ("face", 478))
-"""Holistic parts and their landmark counts, in the order the table stores them."""
-NUM_LANDMARKS = sum(count for _, count in PARTS)  # 553
+from smplx_jax.landmarks._layout import NUM_FACE_LANDMARKS, NUM_LANDMARKS, PART_NAMES, PART_OFFSETS, PART_SLICES, PARTS
+from smplx_jax.model import tables
+
 KIND_NONE, KIND_JOINT, KIND_POINT = 0, 1, 2
 
 BODY_LANDMARK_NAMES = (
@@ -110,12 +110,9 @@ class KeypointMap:
     comments: tuple[str, ...]
 
     def part_slice(self, part: str) -> slice:
-        start = 0
-        for name, count in PARTS:
-            if name == part:
-                return slice(start, start + count)
-            start += count
-        raise ValueError(f"unknown MediaPipe part '{part}', expected one of {[p for p, _ in PARTS]}")
+        if part not in PART_SLICES:
+            raise ValueError(f"unknown MediaPipe part '{part}', expected one of {list(PART_NAMES)}")
+        return PART_SLICES[part]
 
     @property
     def point_vertex_ids(self) -> np.ndarray:
@@ -127,29 +124,26 @@ def _landmark_names() -> list[str]:
     names = [f"body/{i} {n}" for i, n in enumerate(BODY_LANDMARK_NAMES)]
     for side in ("left_hand", "right_hand"):
         names += [f"{side}/{i} {n}" for i, n in enumerate(HAND_LANDMARK_NAMES)]
-    names += [f"face/{i}" for i in range(478)]
+    names += [f"face/{i}" for i in range(NUM_FACE_LANDMARKS)]
     return names
 
 
 def smplx_keypoint_map() -> KeypointMap:
     """The table for the official SMPL-X topology: body and hands on joints, the face on the 51 iBUG landmarks."""
-    from smplx_jax._tables import JOINT_INDEX
-
     kind = np.zeros(NUM_LANDMARKS, np.int32)
     joint = np.zeros(NUM_LANDMARKS, np.int32)
     comments = ["no counterpart on SMPL-X"] * NUM_LANDMARKS
     for i, (name, why) in enumerate(SMPLX_BODY):
-        kind[i], joint[i], comments[i] = KIND_JOINT, JOINT_INDEX[name], why
-    offset = 33
+        kind[i], joint[i], comments[i] = KIND_JOINT, tables.JOINT_INDEX[name], why
     for side in ("left", "right"):
+        offset = PART_OFFSETS[f"{side}_hand"]
         for i, suffix in enumerate(HAND_JOINT_SUFFIXES):
             kind[offset + i] = KIND_JOINT
-            joint[offset + i] = JOINT_INDEX[f"{side}_{suffix}"]
+            joint[offset + i] = tables.JOINT_INDEX[f"{side}_{suffix}"]
             is_tip = suffix != "wrist" and not suffix[-1].isdigit()
             comments[offset + i] = "fingertip vertex joint" if is_tip else "kinematic joint"
-        offset += 21
     for ibug, mediapipe_index in enumerate(MEDIAPIPE_FOR_IBUG_17_67):
-        k = offset + mediapipe_index
+        k = PART_OFFSETS["face"] + mediapipe_index
         kind[k], joint[k] = KIND_JOINT, FIRST_FACE_LANDMARK_JOINT + ibug
         comments[k] = f"SMPL-X's embedded landmark for iBUG point {17 + ibug}"
     zeros3 = np.zeros((NUM_LANDMARKS, 3))
@@ -165,11 +159,7 @@ def load_keypoint_map(path: Path | None, num_vertices: int) -> KeypointMap:
         entries = document["entries"]
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"{path}: not a keypoint-map JSON with an 'entries' list ({error})") from None
-    offsets = {}
-    start = 0
-    for part, count in PARTS:
-        offsets[part] = (start, count)
-        start += count
+    offsets = {part: (PART_OFFSETS[part], count) for part, count in PARTS}
     kind = np.zeros(NUM_LANDMARKS, np.int32)
     joint = np.zeros(NUM_LANDMARKS, np.int32)
     vertices = np.zeros((NUM_LANDMARKS, 3), np.int32)
@@ -185,8 +175,8 @@ def load_keypoint_map(path: Path | None, num_vertices: int) -> KeypointMap:
             comments[k] = str(entry.get("comment", ""))
             if entry["kind"] == "joint":
                 kind[k], joint[k] = KIND_JOINT, int(entry["joint"])
-                if not 0 <= joint[k] < 127:
-                    raise ValueError(f"joint {joint[k]} outside 0..126")
+                if not 0 <= joint[k] < tables.NUM_OUTPUT_JOINTS:
+                    raise ValueError(f"joint {joint[k]} outside 0..{tables.NUM_OUTPUT_JOINTS - 1}")
             elif entry["kind"] == "point":
                 kind[k] = KIND_POINT
                 vertices[k] = np.asarray(entry["vertices"], np.int64)

@@ -73,15 +73,19 @@ def write_preview(videos, keypoints, path, *, start: int, video_frame: int | Non
     """Write the picture of one frame of every view with its detections (atomically)."""
     import cv2
 
-    from smplx_jax.detect import render_detections
-    from smplx_jax.io._atomic import atomic_write
+    from smplx_jax.detect import probe_video, read_frame
+    from smplx_jax.io import atomic_write
+    from smplx_jax.viz import render_detections
 
     video_frame = start if video_frame is None else video_frame
     frame = video_frame - start
     if not 0 <= frame < keypoints.num_frames:
         raise ValueError(f"--preview-frame {video_frame}: expected a detected frame, "
                          f"{start}..{start + keypoints.num_frames - 1}")
-    picture = render_detections(videos, keypoints, frame, video_frame=video_frame)
+    if len(videos) != keypoints.num_cameras:
+        raise ValueError(f"{len(videos)} videos for {keypoints.num_cameras} cameras in the keypoints; expected equal")
+    images = [read_frame(probe_video(path), video_frame) for path in videos]
+    picture = render_detections(images, keypoints, frame, video_frame=video_frame)
     with atomic_write(path) as temporary:
         if not cv2.imwrite(str(temporary), picture):
             raise ValueError(f"--preview {str(path)!r}: OpenCV could not write the picture")

@@ -36,7 +36,7 @@ the shared sequence is pixelated, and the pose model's face points are weakly we
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from smplx_jax.commands.fit import add_fit_options
+    from smplx_jax.cli._fit import add_fit_options
 
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default ./{DEFAULT_OUT})")
     parser.add_argument("--cameras", type=int, default=4, metavar="N", help="cameras in the ring (default 4)")
@@ -104,7 +104,8 @@ def draw_view(cameras, view: int, box, cell_width: int, vertices, faces, detecti
     green dots."""
     import numpy as np
 
-    from smplx_jax._render import draw_keypoints, put_label, render_mesh
+    from smplx_jax.landmarks import PART_OFFSETS
+    from smplx_jax.viz import draw_keypoints, put_label, render_mesh
 
     scale = cell_width / box[2]
     width, height = cell_width, int(round(box[3] * scale))
@@ -113,7 +114,8 @@ def draw_view(cameras, view: int, box, cell_width: int, vertices, faces, detecti
     K, dist, R, t = scaled_camera(cameras, view, box, scale)
     image = render_mesh(image, np.ascontiguousarray(vertices, np.float64), faces, K, dist, R, t, alpha=0.85)
     xy = (detections[:, :2] - np.asarray(box[:2])) * scale + 0.5 * scale - 0.5
-    for part, radius in ((slice(0, 75), 2), (slice(75, None), 1)):  # body and hands, then the face, smaller
+    face = PART_OFFSETS["face"]
+    for part, radius in ((slice(0, face), 2), (slice(face, None), 1)):  # body and hands, then the face, smaller
         image = draw_keypoints(image, xy[part], detections[part, 2], DETECTION_COLOR,
                                threshold=DETECTION_THRESHOLD, radius=radius)
     return put_label(image, label, scale=0.4)
@@ -121,9 +123,9 @@ def draw_view(cameras, view: int, box, cell_width: int, vertices, faces, detecti
 
 def stacked_detections(keypoints):
     """(C, F, 553, 3): body, left hand, right hand and face detections side by side."""
-    import numpy as np
+    from smplx_jax.landmarks import stack_parts
 
-    return np.concatenate([keypoints.body, keypoints.left_hand, keypoints.right_hand, keypoints.face], axis=2)
+    return stack_parts(keypoints.parts())
 
 
 def view_label(name: str, frame: int, error: float, swapped: bool) -> str:
@@ -138,8 +140,8 @@ def write_contact_sheet(path: Path, result, cameras, keypoints, vertices, faces)
     import cv2
     import numpy as np
 
-    from smplx_jax._render import tile_views
     from smplx_jax.io import atomic_write
+    from smplx_jax.viz import tile_views
 
     detections = stacked_detections(keypoints)
     frames = np.unique(np.linspace(0, result.num_frames - 1, SHEET_FRAMES).round().astype(int))
@@ -166,8 +168,8 @@ def write_overlay_video(path: Path, result, cameras, keypoints, vertices, faces,
     import cv2
 
     from smplx_jax._progress import Progress
-    from smplx_jax._render import put_label, tile_views
     from smplx_jax.io import atomic_write
+    from smplx_jax.viz import put_label, tile_views
 
     detections = stacked_detections(keypoints)
     num_views = len(cameras.names)
@@ -231,11 +233,10 @@ def run_synthetic(args: argparse.Namespace) -> int:
     import numpy as np
 
     import smplx_jax
-    from smplx_jax._metrics import evaluate, format_table
-    from smplx_jax._synthetic import save_ground_truth, synthetic_sequence
-    from smplx_jax.commands._posing import pose_sequence
-    from smplx_jax.commands.fit import (as_dtype, enable_compilation_cache, fit_config, parts_text, run_fit,
-                                        summary, write_outputs)
+    from smplx_jax.cli._fit import (as_dtype, enable_compilation_cache, fit_config, parts_text, run_fit, summary,
+                                    write_outputs)
+    from smplx_jax.cli._posing import pose_sequence
+    from smplx_jax.evaluation import evaluate, format_table, save_ground_truth, synthetic_sequence
     from smplx_jax.io import save_cameras, save_keypoints
 
     began = time.perf_counter()
@@ -354,11 +355,11 @@ def run_real(args: argparse.Namespace) -> int:
     import numpy as np
 
     import smplx_jax
-    from smplx_jax._triangulate import triangulate
-    from smplx_jax.commands._posing import pose_sequence
-    from smplx_jax.commands.fit import (as_dtype, enable_compilation_cache, fit_cameras, fit_config, parts_text,
-                                        run_fit, summary, write_outputs)
-    from smplx_jax.commands.run import detect_cached
+    from smplx_jax.cameras import triangulate
+    from smplx_jax.cli._fit import (as_dtype, enable_compilation_cache, fit_cameras, fit_config, parts_text,
+                                    run_fit, summary, write_outputs)
+    from smplx_jax.cli._posing import pose_sequence
+    from smplx_jax.cli._run import detect_cached
     from smplx_jax.detect import parse_frame_range
     from smplx_jax.io import load_cameras
 

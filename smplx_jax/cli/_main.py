@@ -1,4 +1,4 @@
-"""The `smplx-jax` command line: a thin layer over the library; each subcommand lives in `smplx_jax.commands`."""
+"""The `smplx-jax` command line: a thin layer over the library; subcommand NAME lives in `smplx_jax.cli._NAME`."""
 
 from __future__ import annotations
 
@@ -22,9 +22,9 @@ def _available_commands() -> dict[str, object]:
     available = {}
     for name in COMMANDS:
         try:
-            available[name] = importlib.import_module(f"smplx_jax.commands.{name}")
+            available[name] = importlib.import_module(f"smplx_jax.cli._{name}")
         except ModuleNotFoundError as error:
-            if error.name != f"smplx_jax.commands.{name}":
+            if error.name != f"smplx_jax.cli._{name}":
                 raise
     return available
 
@@ -42,7 +42,3 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"smplx-jax {args.command}: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

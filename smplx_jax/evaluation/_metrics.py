@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from smplx_jax._tables import LEFT_HAND_JOINTS, NUM_JOINTS, NUM_OUTPUT_JOINTS, RIGHT_HAND_JOINTS
+from smplx_jax.model import tables
 
 MIN_PROCRUSTES_POINTS = 3
 """A similarity transform in 3-D needs at least three non-collinear points; frames with fewer are NaN."""
@@ -24,12 +24,12 @@ MIN_PROCRUSTES_POINTS = 3
 LEFT_WRIST, RIGHT_WRIST = 20, 21
 LEFT_FINGERTIPS = tuple(range(66, 71))  # lthumb, lindex, lmiddle, lring, lpinky tips (smplx VertexJointSelector)
 RIGHT_FINGERTIPS = tuple(range(71, 76))
-FACE_LANDMARKS = tuple(range(76, NUM_OUTPUT_JOINTS))  # the 51 static face landmarks (no contour)
+FACE_LANDMARKS = tuple(range(76, tables.NUM_OUTPUT_JOINTS))  # the 51 static face landmarks (no contour)
 
 JOINT_GROUPS: dict[str, tuple[int, ...]] = {
-    "body": tuple(range(NUM_JOINTS)),
-    "left_hand": (LEFT_WRIST, *LEFT_HAND_JOINTS, *LEFT_FINGERTIPS),
-    "right_hand": (RIGHT_WRIST, *RIGHT_HAND_JOINTS, *RIGHT_FINGERTIPS),
+    "body": tuple(range(tables.NUM_JOINTS)),
+    "left_hand": (LEFT_WRIST, *tables.LEFT_HAND_JOINTS, *LEFT_FINGERTIPS),
+    "right_hand": (RIGHT_WRIST, *tables.RIGHT_HAND_JOINTS, *RIGHT_FINGERTIPS),
     "face": FACE_LANDMARKS,
 }
 """Indices into the 127 SMPL-X output joints of each evaluated group (21 joints per hand, wrist first)."""
@@ -205,8 +205,8 @@ def evaluate(
     """
     fit_joints = np.asarray(fit_joints, dtype=np.float64)
     gt_joints = np.asarray(gt_joints, dtype=np.float64)
-    if fit_joints.ndim != 3 or fit_joints.shape[1:] != (NUM_OUTPUT_JOINTS, 3):
-        raise ValueError(f"fit joints have shape {fit_joints.shape}, expected (F, {NUM_OUTPUT_JOINTS}, 3)")
+    if fit_joints.ndim != 3 or fit_joints.shape[1:] != (tables.NUM_OUTPUT_JOINTS, 3):
+        raise ValueError(f"fit joints have shape {fit_joints.shape}, expected (F, {tables.NUM_OUTPUT_JOINTS}, 3)")
     if gt_joints.ndim != 3 or gt_joints.shape[-1] != 3:
         raise ValueError(f"ground-truth joints have shape {gt_joints.shape}, expected (F, J, 3)")
     if gt_joints.shape[0] != fit_joints.shape[0]:
@@ -215,17 +215,17 @@ def evaluate(
             f"{gt_joints.shape[0]}; evaluate matching frame ranges"
         )
     num_gt_joints = gt_joints.shape[1]
-    if num_gt_joints not in (NUM_OUTPUT_JOINTS, NUM_JOINTS):
+    if num_gt_joints not in (tables.NUM_OUTPUT_JOINTS, tables.NUM_JOINTS):
         raise ValueError(
-            f"ground-truth joints have J={num_gt_joints}, expected {NUM_OUTPUT_JOINTS} (all SMPL-X output joints) "
-            f"or {NUM_JOINTS} (the kinematic joints only)"
+            f"ground-truth joints have J={num_gt_joints}, expected {tables.NUM_OUTPUT_JOINTS} (all SMPL-X output "
+            f"joints) or {tables.NUM_JOINTS} (the kinematic joints only)"
         )
     if fps is not None and not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps is {fps}, expected a positive number")
 
     groups = {}
     for name, indices in JOINT_GROUPS.items():
-        if num_gt_joints == NUM_JOINTS and name != "body":
+        if num_gt_joints == tables.NUM_JOINTS and name != "body":
             continue
         index = np.asarray(indices)
         root = GROUP_ROOTS[name]

@@ -1,0 +1,144 @@
+"""Model keypoints in MediaPipe Holistic's layout (33 body, 21 per hand, 478 face landmarks), and which keypoint map
+belongs to a model.
+
+A model's map is found from the file it was loaded from (``SMPLXModel.path``): the bundled open model has its shipped
+table (``smplx_jax/data/open_model_mediapipe_map.json``), the official SMPL-X topology (10475 vertices) the table
+built from its joints, any other model a ``<model>.mediapipe.json`` table beside its file. Each table is read once
+(again only if its file changes), so every caller of one model gets the same object.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from smplx_jax.landmarks._layout import NUM_LANDMARKS, split_parts
+from smplx_jax.landmarks._mediapipe_map import KIND_JOINT, KIND_NONE, KIND_POINT, KeypointMap, load_keypoint_map
+from smplx_jax.model import BodyOutput, KeypointOutput, SMPLXModel, bundled_model_path, tables
+
+BUNDLED_KEYPOINT_MAP = "open_model_mediapipe_map.json"
+"""File name of the bundled open model's table, next to the model in ``smplx_jax/data``."""
+SIDECAR_SUFFIX = ".mediapipe.json"
+"""Suffix of the table beside a model file of another topology: ``MODEL.npz`` -> ``MODEL.mediapipe.json``."""
+
+
+@functools.cache
+def _bundled_model() -> Path:
+    return bundled_model_path().resolve()
+
+
+@functools.cache
+def _smplx_table() -> KeypointMap:
+    return load_keypoint_map(None, tables.SMPLX_NUM_VERTICES)
+
+
+@functools.cache
+def _read_table(path: str, version: tuple[int, int], num_vertices: int) -> KeypointMap:
+    """A table file, read again only when it changes (``version``: its modification time and size)."""
+    return load_keypoint_map(Path(path), num_vertices)
+
+
+def find_keypoint_map(model: SMPLXModel) -> KeypointMap | None:
+    """The model's MediaPipe table (see the module docstring for where it comes from), or None if it has none.
+
+    A malformed table file raises ValueError naming the file and entry.
+    """
+    path = Path(model.path)
+    if path == _bundled_model():
+        table_file = path.with_name(BUNDLED_KEYPOINT_MAP)
+    elif model.num_vertices == tables.SMPLX_NUM_VERTICES:
+        return _smplx_table()
+    else:
+        table_file = path.with_suffix(SIDECAR_SUFFIX)
+    if not table_file.is_file():
+        return None
+    stat = table_file.stat()
+    return _read_table(str(table_file), (stat.st_mtime_ns, stat.st_size), model.num_vertices)
+
+
+def keypoint_map(model: SMPLXModel) -> KeypointMap:
+    """The model's MediaPipe table, or a clear error when the model has none."""
+    table = find_keypoint_map(model)
+    if table is None:
+        raise ValueError(
+            f"model {model.name} has no MediaPipe keypoint map: official SMPL-X files (10475 vertices) and the bundled "
+            f"open model have one; for another topology put a '<model>{SIDECAR_SUFFIX}' table beside the file"
+        )
+    return table
+
+
+def mediapipe_vertex_ids(model: SMPLXModel) -> np.ndarray:
+    """Sorted vertex ids that the map's barycentric points use: pass them to ``forward_keypoints``/``select_points``."""
+    return keypoint_map(model).point_vertex_ids
+
+
+def mediapipe_landmarks(model: SMPLXModel, output: BodyOutput | KeypointOutput) -> Float[Array, "*b 553 3"]:
+    """The 553 stacked MediaPipe Holistic landmarks on the posed model, in metres (NaN where it has no counterpart).
+
+    Args and the layout as in :func:`mediapipe_keypoints`, which splits this into the four parts.
+    """
+    table = keypoint_map(model)
+    ids = table.point_vertex_ids
+    if isinstance(output, BodyOutput):
+        points = output.vertices[..., ids, :]
+    else:
+        if output.points.shape[-2] != len(ids):
+            raise ValueError(
+                f"KeypointOutput has {output.points.shape[-2]} points, expected the {len(ids)} vertices of "
+                "mediapipe_vertex_ids(model)"
+            )
+        points = output.points
+    landmarks = LandmarkSelector.build(table, ids, np.arange(NUM_LANDMARKS))(output.joints, points)
+    return jnp.where(table.kind[:, None] == KIND_NONE, jnp.nan, landmarks)
+
+
+def mediapipe_keypoints(model: SMPLXModel, output: BodyOutput | KeypointOutput) -> dict[str, Array]:
+    """3D positions of MediaPipe Holistic's landmarks on the posed model.
+
+    Args:
+        model: the model that produced ``output``.
+        output: from :func:`smplx_jax.forward`, or from :func:`smplx_jax.forward_keypoints` called with
+            ``vertex_ids=mediapipe_vertex_ids(model)``.
+    Returns:
+        ``{"body": (*b,33,3), "left_hand": (*b,21,3), "right_hand": (*b,21,3), "face": (*b,478,3)}`` in metres,
+        NaN where the model has no counterpart.
+    """
+    return split_parts(mediapipe_landmarks(model, output))
+
+
+@dataclasses.dataclass(frozen=True)
+class LandmarkSelector:
+    """A hashable gather of chosen landmarks from (joints, points): usable as a static argument of ``jax.jit``.
+
+    Attributes: per landmark, whether it is a joint, its joint index, its rows in the points array, its weights.
+    """
+
+    is_joint: tuple[bool, ...]
+    joint: tuple[int, ...]
+    rows: tuple[tuple[int, int, int], ...]
+    weights: tuple[tuple[float, float, float], ...]
+
+    @classmethod
+    def build(cls, table: KeypointMap, point_ids: np.ndarray, landmarks: np.ndarray) -> "LandmarkSelector":
+        rows = np.searchsorted(point_ids, table.vertices[landmarks]).clip(0, max(len(point_ids) - 1, 0))
+        is_point = table.kind[landmarks] == KIND_POINT
+        rows = np.where(is_point[:, None], rows, 0)
+        return cls(
+            is_joint=tuple(bool(k == KIND_JOINT) for k in table.kind[landmarks]),
+            joint=tuple(int(j) for j in table.joint[landmarks]),
+            rows=tuple(tuple(int(r) for r in row) for row in rows),
+            weights=tuple(tuple(float(w) for w in row) for row in np.where(is_point[:, None], table.weights[landmarks], 0.0)),
+        )
+
+    def __call__(self, joints: Float[Array, "*b 127 3"], points: Float[Array, "*b N 3"]) -> Float[Array, "*b K 3"]:
+        from_joints = joints[..., np.asarray(self.joint), :]
+        if points.shape[-2] == 0:
+            return from_joints
+        corners = points[..., np.asarray(self.rows), :]
+        from_points = jnp.einsum("...kic,ki->...kc", corners, jnp.asarray(self.weights, joints.dtype))
+        return jnp.where(np.asarray(self.is_joint)[:, None], from_joints, from_points)

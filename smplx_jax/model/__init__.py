@@ -1,0 +1,44 @@
+"""The SMPL-X body model: loading, parameters, the forward pass and its keypoint-path Jacobians.
+
+The bottom floor: it imports nothing else of smplx_jax. ``tables`` holds SMPL-X's index tables (joint names and
+counts, the kinematic tree), with their sources.
+"""
+
+from smplx_jax.model import _tables as tables
+from smplx_jax.model._jacobian import pose_points_jacobian, pose_points_levers, right_jacobian, rotation_jacobian
+from smplx_jax.model._lbs import (
+    BodyOutput,
+    KeypointOutput,
+    PointModel,
+    forward,
+    forward_keypoints,
+    full_pose,
+    pose_points,
+    select_points,
+)
+from smplx_jax.model._model import SMPLXModel, bundled_model_path, load_model
+from smplx_jax.model._params import FIELDS, BodyParams
+from smplx_jax.model._rotation import matrix_to_axis_angle, rodrigues
+
+__all__ = [
+    "FIELDS",
+    "BodyOutput",
+    "BodyParams",
+    "KeypointOutput",
+    "PointModel",
+    "SMPLXModel",
+    "bundled_model_path",
+    "forward",
+    "forward_keypoints",
+    "full_pose",
+    "load_model",
+    "matrix_to_axis_angle",
+    "pose_points",
+    "pose_points_jacobian",
+    "pose_points_levers",
+    "right_jacobian",
+    "rodrigues",
+    "rotation_jacobian",
+    "select_points",
+    "tables",
+]
