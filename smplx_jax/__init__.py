@@ -6,8 +6,7 @@ maps), ``solvers`` (imports nothing of ours), the fit, then ``io``, ``detect``, 
 top; ``tests/test_layers.py`` checks the arrows. The names below are the everyday API, re-exported from the floors.
 """
 
-from smplx_jax._config import FitConfig
-from smplx_jax._fit import FitProblem, FitResult, fit, prepare
+from smplx_jax.fitting import FitConfig, FitProblem, FitResult, fit, prepare
 from smplx_jax.cameras import Cameras, Triangulation, project, triangulate, undistort_points
 from smplx_jax.landmarks import mediapipe_keypoints, mediapipe_vertex_ids
 from smplx_jax.model import (

@@ -23,10 +23,11 @@ import optimistix as optx
 import pytest
 
 import smplx_jax
-from smplx_jax._initialize import repair_swaps
+from smplx_jax.fitting._start import repair_swaps
 from smplx_jax.evaluation import acceleration_error, evaluate, mpjpe, synthetic_sequence
 from smplx_jax.landmarks import KIND_JOINT, keypoint_map
-from smplx_jax.solvers import second_difference, sequence_cost, solve_sequence
+from smplx_jax.fitting._fit import run_stage, settings
+from smplx_jax.solvers import sequence_cost, sequence_residuals, solve_sequence
 
 # The issue's quality bars.
 MPJPE_BAR_MM = 20.0
@@ -40,7 +41,7 @@ OBJECTIVE_GAP = 0.01
 
 # Our own tolerances.
 COST_CHECK_RTOL = 1e-9
-"""The flattened residual vector reproduces `sequence_cost` (float64)."""
+"""The solver's reported cost reproduces `sequence_cost` at its solution (float64)."""
 MAX_SWAP_MISSES = 2
 """Swapped view-frames not reported (the temporal median filter may trim the ends of a stretch)."""
 MAX_SWAP_FALSE = 0
@@ -190,10 +191,12 @@ def test_result_is_complete_and_finite(model, sequence, fitted, progress_calls):
     print(f"reprojection: median {np.median(error):.2f} px fitted, {np.median(truth):.2f} px ground truth")
     assert np.median(error) <= np.median(truth) + REPROJECTION_EXCESS_PX, (
         f"median reprojection error {np.median(error):.2f} px, the ground truth's {np.median(truth):.2f} px")
-    stats = result.stats
-    assert stats["cost_final"] < stats["cost_initial"]
-    for history in stats["cost_history"]:
-        assert np.all(np.diff(history) <= 0), "the solver never accepts a step that raises the cost"
+    for stage in result.stats.stages:
+        assert stage.cost < stage.initial_cost, f"stage {stage.name} lowers its cost"
+        assert all(1 <= a <= s for a, s in zip(stage.accepted, stage.steps)), stage
+        assert set(stage.results) <= {"successful", "nonlinear_max_steps_reached"}, stage.results
+    assert [stage.name for stage in result.stats.stages] == ["start", "joint"]
+    assert result.stats.timings["total_s"] >= result.stats.timings["stage_joint_s"] > 0
     assert progress_calls and progress_calls[-1][1:] == (NUM_FRAMES, NUM_FRAMES), "progress reaches the last frame"
 
 
@@ -283,62 +286,37 @@ def body_sequence(model):
     return synthetic_sequence(model, num_cameras=NUM_CAMERAS, num_frames=WINDOW_FRAMES, swap_view=None, seed=SEED + 1)
 
 
-def flattened_residuals(frame_fn, num_frames, data, constants, pose_weight, feature_weight):
-    """All residuals of the sequence cost as one vector of (x (F*P), betas (B)): per-frame terms, then the second
-    differences of the variables and of the joints (the module docstring of `smplx_jax.solvers._levenberg`)."""
-
-    def residuals(z, _):
-        num_p = (z.shape[0] - constants.betas.shape[0]) // num_frames
-        x, s = z[: num_frames * num_p].reshape(num_frames, num_p), z[num_frames * num_p :]
-        r, g = jax.vmap(lambda x_f, d_f: frame_fn(x_f, s, d_f, constants))(x, data)
-        return jnp.concatenate([r.ravel(), (jnp.sqrt(pose_weight)[None, :] * second_difference(x)).ravel(),
-                                (jnp.sqrt(feature_weight) * second_difference(g)).ravel()])
-
-    return residuals
-
-
 @pytest.mark.slow
 def test_sequence_solver_reaches_the_direct_joint_optimum(model, body_sequence):
+    """The joint stage solved by our descent inside optimistix against optimistix's own LevenbergMarquardt with a
+    dense Cholesky of the normal equations of the whole flattened sequence, on the same residuals."""
     config = smplx_jax.FitConfig(**BODY_ONLY, iterations=SHORT_ITERATIONS)
     keypoints = body_sequence.keypoints.select_frames(0, SHORT_FRAMES)
     problem = smplx_jax.prepare(model, body_sequence.cameras, keypoints, config)
-    base, betas = problem.base.copy(), problem.betas
-    # The staged start, as fit() does it: body pose against the triangulated skeleton.
-    body = np.asarray(problem.free("body"))
-    x, _, _ = solve_sequence(problem.frame_function("body"), jnp.asarray(base[:, body]), jnp.zeros((0,), model.dtype),
-                             problem.data(base), problem.constants(betas), problem.smooth_weights("body"),
-                             config.smooth_joints_weight, iterations=config.init_iterations,
-                             cg_iterations=config.cg_iterations)
-    base[:, body] = np.asarray(x)
-
-    full = np.asarray(problem.free("full"))
-    frame_fn, data, constants = problem.frame_function("full"), problem.data(base), problem.constants(betas)
-    pose_weight, feature_weight = problem.smooth_weights("full"), config.smooth_joints_weight
-    x0, s0 = jnp.asarray(base[:, full]), jnp.asarray(betas, model.dtype)
-    x_ours, s_ours, stats = solve_sequence(frame_fn, x0, s0, data, constants, pose_weight, feature_weight,
-                                           iterations=config.iterations, cg_iterations=config.cg_iterations)
-    ours = float(sequence_cost(frame_fn, x_ours, s_ours, data, constants, pose_weight, feature_weight))
-
-    residuals = flattened_residuals(frame_fn, SHORT_FRAMES, data, constants, pose_weight, feature_weight)
-    z0 = jnp.concatenate([x0.ravel(), s0])
-    start = float(sequence_cost(frame_fn, x0, s0, data, constants, pose_weight, feature_weight))
-    assert float(jnp.sum(residuals(z0, None) ** 2)) == pytest.approx(start, rel=COST_CHECK_RTOL), \
-        "the direct problem must have the same cost as the sequence solver's"
+    start, joint = problem.stages
+    base, betas, _ = run_stage(problem, start, problem.base.copy(), problem.betas)  # the staged start, as fit() does
+    sequence_problem = problem.sequence_problem(joint, base, betas)
+    y0 = problem.start(joint, base, betas)
+    y_ours, stats = solve_sequence(sequence_problem, y0, settings(config, joint))
+    ours = float(sequence_cost(y_ours, sequence_problem))
+    start_cost = float(sequence_cost(y0, sequence_problem))
     solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10, linear_solver=lx.Normal(lx.Cholesky()))
 
     @jax.jit
-    def direct_solve(z):
-        solution = optx.least_squares(residuals, solver, z, max_steps=DIRECT_MAX_STEPS, throw=False)
+    def direct_solve(y):
+        solution = optx.least_squares(sequence_residuals, solver, y, args=sequence_problem,
+                                      max_steps=DIRECT_MAX_STEPS, throw=False)
         return solution.value, solution.stats["num_steps"]
 
-    z_direct, steps = direct_solve(z0)
-    direct = float(jnp.sum(residuals(z_direct, None) ** 2))
-    print(f"objective: start {start:.8g}, sequence solver {ours:.8g} ({int(stats.accepted)} accepted steps), direct "
-          f"{direct:.8g} ({int(steps)} steps), gap {100 * (ours / direct - 1):.2e}%")
-    assert ours < start, "the solver must lower the cost"
+    y_direct, steps = direct_solve(y0)
+    direct = float(sequence_cost(y_direct, sequence_problem))
+    print(f"objective: start {start_cost:.8g}, sequence solver {ours:.8g} ({int(stats.accepted)} accepted steps), "
+          f"direct {direct:.8g} ({int(steps)} steps), gap {100 * (ours / direct - 1):.2e}%")
+    assert float(stats.cost) == pytest.approx(ours, rel=COST_CHECK_RTOL), "the solver reports the cost it reached"
+    assert ours < start_cost, "the solver must lower the cost"
     assert ours <= (1 + OBJECTIVE_GAP) * direct, (
         f"sequence solver cost {ours:.6g}, direct joint solve {direct:.6g} (gap {100 * (ours / direct - 1):.2f}%, "
-        f"start {start:.6g}, optimistix steps {int(steps)})")
+        f"start {start_cost:.6g}, optimistix steps {int(steps)})")
 
 
 @pytest.mark.slow
@@ -353,10 +331,10 @@ def test_windows_are_continuous_at_the_seams(model, body_sequence):
     seq = body_sequence
     config = smplx_jax.FitConfig(**BODY_ONLY, window=WINDOW_SIZE, window_overlap=WINDOW_OVERLAP)
     result = smplx_jax.fit(model, seq.cameras, seq.keypoints, config)
-    assert result.stats["windows"] >= 3, "the sequence must be split into several windows"
+    assert result.stats.stage("joint").windows >= 3, "the sequence must be split into several windows"
     assert np.all(np.isfinite(result.joints))
     body = 1000 * mpjpe(result.joints[:, :55], seq.joints[:, :55])
-    print(f"windows: {result.stats['windows']} windows, body-only MPJPE {body:.2f} mm")
+    print(f"windows: {result.stats.stage('joint').windows} windows, body-only MPJPE {body:.2f} mm")
     assert body <= MPJPE_BAR_MM, f"windowed body-only MPJPE {body:.1f} mm"
     # Where windows start and stop inside the sequence (FitConfig.window, window_overlap; the last one ends at F).
     starts = list(range(0, WINDOW_FRAMES - WINDOW_SIZE, WINDOW_SIZE - WINDOW_OVERLAP)) + [WINDOW_FRAMES - WINDOW_SIZE]

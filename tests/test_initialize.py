@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import smplx_jax
-from smplx_jax._initialize import (
+from smplx_jax.fitting._start import (
     BODY_SWAP,
     BONES,
     TORSO,

@@ -1,5 +1,6 @@
 """The analytic kinematic Jacobian and the compressed normal equations against automatic differentiation."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -8,8 +9,11 @@ import pytest
 import smplx_jax
 from smplx_jax.evaluation import synthetic_sequence
 from smplx_jax.model import full_pose, pose_points_jacobian, right_jacobian, rodrigues
-from smplx_jax.solvers._levenberg import _linearise
+from smplx_jax.fitting._posing import pose_frame_derivatives
+from smplx_jax.solvers import Linearisation, Rows, normal_equations
 
+NORMAL_PARTS = ("A", "B", "C", "g_x", "g_s", "G_x", "G_s")
+"""Frame blocks, their coupling to the betas, the betas' block, both gradients, both feature Jacobians."""
 JACOBIAN_TOLERANCE = 1e-9
 """Relative agreement of analytic and automatic derivatives in float64."""
 
@@ -66,26 +70,50 @@ def pca_model():
     return smplx_jax.load_model(dtype=jnp.float64, use_pca=True, num_pca_comps=6)
 
 
-@pytest.mark.parametrize("stage, hands", [("full", "full"), ("body", "full"), ("full", "pca")])
-def test_analytic_normal_equations_match_autodiff(model, pca_model, stage, hands):
-    """Compressed rows + diagonal priors give the same J^T J and J^T r as differentiating the residual vector (the
-    latter also in IRLS form), with full and PCA hands."""
+def _normal(lin: Linearisation, frames, smoothing):
+    """The pieces of the structured normal equations (what the solver uses of a linearisation)."""
+    n = normal_equations(lin, frames, smoothing)
+    return (n.frame_blocks, n.coupling, n.shared_block, n.gradient_x, n.gradient_s, n.features_x, n.features_s)
+
+
+def _close(got, want, label):
+    if not want.size:
+        return
+    scale = float(jnp.abs(want).max()) + 1e-30
+    assert float(jnp.abs(got - want).max()) <= JACOBIAN_TOLERANCE * scale, label
+
+
+@pytest.mark.parametrize("stage_name, hands", [("joint", "full"), ("start", "full"), ("joint", "pca")])
+def test_analytic_linearisations_match_autodiff(model, pca_model, stage_name, hands):
+    """Every term's analytic linearisation (compressed keypoint rows, diagonal priors) gives the same J^T J and J^T r
+    as forward-mode autodiff of its residual through the pose, and so does the whole stage, with full and PCA hands."""
     model = pca_model if hands == "pca" else model
     seq = synthetic_sequence(model, num_cameras=3, num_frames=3, seed=2)
     problem = smplx_jax.prepare(model, seq.cameras, seq.keypoints)
-    free = np.asarray(problem.free(stage))
-    x = jnp.asarray(problem.base[:, free]) + 0.05
-    s = jnp.asarray(problem.betas) + 0.1
-    data, constants = problem.data(), problem.constants(problem.betas)
-    analytic = _linearise(problem.frame_function(stage, True), x, s, data, constants)
-    automatic = _linearise(problem.frame_function(stage, False), x, s, data, constants)
+    stage = problem.stage(stage_name)
+    analytic = problem.sequence_problem(stage, problem.base, problem.betas, analytic=True)
+    automatic = problem.sequence_problem(stage, problem.base, problem.betas, analytic=False)
+    y = problem.start(stage, problem.base, problem.betas)
+    y = jax.tree_util.tree_map(lambda a: a + 0.05, y)
+    frame, constants = analytic.frame, analytic.constants
 
-    def normal(lin):
-        h = jnp.einsum("frp,frq->fpq", lin.jx, lin.jx) + jax.vmap(jnp.diag)(lin.h_diag)
-        g = jnp.einsum("frp,fr->fp", lin.jx, lin.r) + lin.g_diag
-        c = jnp.einsum("frs,frt->st", lin.js, lin.js) + jnp.diag(lin.hs_diag.sum(0))
-        b = jnp.einsum("frp,frs->fps", lin.jx, lin.js)
-        return h, g, c, b, lin.gx, lin.g
+    def per_term(x_f, d_f):  # every term's (analytic, autodiff) pair, in one compiled program
+        posed = pose_frame_derivatives(frame.layout, frame.free, x_f, y.shared, d_f["base"], constants["frame"])
+        no_features = Rows(posed.features * 0.0, posed.d_features * 0.0, posed.d_features_s * 0.0)
+        pairs = []
+        for term in stage.terms:
+            lin = term.linearise(posed, d_f.get(term.name), constants.get(term.name), constants["frame"])
+            auto = frame._autodiff_term(term, x_f, y.shared, d_f, constants)
+            pairs.append((Linearisation(lin.rows, lin.on_x, lin.on_s, no_features),
+                          Linearisation(auto.rows, (), (), no_features)))
+        return pairs
 
-    for got, want in zip(normal(analytic), normal(automatic)):
-        assert float(jnp.abs(got - want).max()) <= JACOBIAN_TOLERANCE * (float(jnp.abs(want).max()) + 1e-30)
+    for term, (got, want) in zip(stage.terms, jax.jit(jax.vmap(per_term))(y.frames, analytic.data)):
+        for a, b, label in zip(_normal(got, y.frames, analytic.smoothing), _normal(want, y.frames, analytic.smoothing),
+                               NORMAL_PARTS):
+            _close(a, b, f"{stage_name} {hands}: term {term.name}, {label}")
+    for a, b, label in zip(_normal(eqx.filter_jit(analytic.linearise)(y), y.frames, analytic.smoothing),
+                           _normal(eqx.filter_jit(automatic.linearise)(y), y.frames, automatic.smoothing),
+                           NORMAL_PARTS):
+        _close(a, b, f"{stage_name} {hands}: whole stage, {label}")
+

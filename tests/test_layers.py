@@ -28,8 +28,6 @@ ALLOWED = {
 """Floor -> the other parts of smplx_jax its modules may import (ANYTHING: no restriction)."""
 LEAF_MODULES = {"_progress"}
 """Top-level modules that sit beside the floors and import nothing of smplx_jax."""
-FLAT_FIT_MODULES = {"_fit", "_residuals", "_config", "_initialize"}
-"""The fit's modules, still flat while they move into ``fitting/``: not checked yet."""
 
 
 def _modules(floor: str) -> list[Path]:
@@ -81,7 +79,7 @@ def _checked_floors() -> list[str]:
 
 def test_every_module_is_in_a_floor():
     """A new flat module or subpackage would escape the arrows: it must be added to ALLOWED or LEAF_MODULES."""
-    known = set(ALLOWED) | LEAF_MODULES | FLAT_FIT_MODULES | {"__init__", "data", "__pycache__"}
+    known = set(ALLOWED) | LEAF_MODULES | {"__init__", "data", "__pycache__"}
     stray = sorted(p.stem if p.is_file() else p.name for p in PACKAGE.iterdir()
                    if (p.suffix == ".py" or p.is_dir()) and (p.stem if p.is_file() else p.name) not in known)
     assert not stray, f"smplx_jax/: {', '.join(stray)} not in a floor; move them into one or list them above"

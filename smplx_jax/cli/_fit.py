@@ -27,7 +27,7 @@ FIT_STAGES = {"start": "stage 1/2: body against the triangulated skeleton",
 
 def add_fit_options(parser: argparse.ArgumentParser) -> None:
     """The fitting options shared by `fit`, `run` and `demo --real`."""
-    from smplx_jax._config import FitConfig  # light: a dataclass
+    from smplx_jax.fitting import FitConfig
 
     parser.add_argument("--model", default=None, help="SMPL-X model file (.npz/.pkl; default: the bundled open model)")
     parser.add_argument("--no-hands", action="store_true", help="do not fit the finger poses")

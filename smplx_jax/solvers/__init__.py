@@ -1,11 +1,43 @@
-"""Solvers: Levenberg-Marquardt over whole sequences (frames coupled by temporal terms, shared body shape)."""
+"""Solvers: Levenberg-Marquardt over whole sequences inside optimistix (frames coupled by temporal terms, shared
+variables through a Schur complement). Imports nothing else of smplx_jax."""
 
-from smplx_jax.solvers._levenberg import (
-    SolverStats,
+from smplx_jax.solvers._descent import SequenceDescent
+from smplx_jax.solvers._linearisation import Diagonal, Linearisation, Rows
+from smplx_jax.solvers._normal import NormalEquations, damped_step, normal_equations
+from smplx_jax.solvers._problem import (
+    FrameFunction,
+    SequenceProblem,
+    SequenceVariables,
+    Smoothing,
+    linearise_by_autodiff,
     second_difference,
     second_difference_transpose,
     sequence_cost,
-    solve_sequence,
+    sequence_residuals,
 )
+from smplx_jax.solvers._search import NielsenSearch
+from smplx_jax.solvers._solve import SequenceLevenbergMarquardt, SolveSettings, SolveStats, solve_sequence
 
-__all__ = ["SolverStats", "second_difference", "second_difference_transpose", "sequence_cost", "solve_sequence"]
+__all__ = [
+    "Diagonal",
+    "FrameFunction",
+    "Linearisation",
+    "NielsenSearch",
+    "NormalEquations",
+    "Rows",
+    "SequenceDescent",
+    "SequenceLevenbergMarquardt",
+    "SequenceProblem",
+    "SequenceVariables",
+    "SolveSettings",
+    "SolveStats",
+    "Smoothing",
+    "damped_step",
+    "linearise_by_autodiff",
+    "normal_equations",
+    "second_difference",
+    "second_difference_transpose",
+    "sequence_cost",
+    "sequence_residuals",
+    "solve_sequence",
+]

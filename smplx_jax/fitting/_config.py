@@ -45,6 +45,8 @@ class FitConfig:
     'l2'; applied per keypoint and view as IRLS weights."""
     robust_scale_px: float = 10.0
     """sigma of the robust loss, pixels: errors well above it stop pulling."""
+    start_robust_scale_mm: float = 50.0
+    """sigma of the robust loss of the start stage (body against the triangulated skeleton), millimetres."""
     reg_l2_weight: float = 20.0
     """w_reg for the L2 part: px^2 per rad^2 (pose), per unit^2 (betas, expression), multiplied by the count of views."""
     reg_l1_weight: float = 5.0
@@ -62,12 +64,21 @@ class FitConfig:
     differences of joint positions between neighbouring frames."""
     smooth_pose_weight: float = 50.0
     """Temporal term: weight (px^2 per rad^2) of second differences of pose parameters between neighbouring frames."""
+    smooth_expression_scale: float = 0.1
+    """Second differences of the expression coefficients weigh this fraction of ``smooth_pose_weight``."""
     init_iterations: int = 5
     """Levenberg-Marquardt iterations of the staged start (global placement and body against the 3D skeleton)."""
     iterations: int = 6
     """Levenberg-Marquardt iterations of the full joint solve."""
     cg_iterations: int = 15
     """Preconditioned conjugate-gradient iterations per LM step when frames are coupled."""
+    solver_rtol: float = 1e-5
+    """optimistix's relative tolerance: a stage stops before its step budget once both its step and the change of
+    its residuals are below solver_atol + solver_rtol * |value| (max norm)."""
+    solver_atol: float = 1e-7
+    """optimistix's absolute tolerance (see ``solver_rtol``)."""
+    initial_damping: float = 1e-3
+    """Marquardt damping lambda (relative to diag of the Gauss-Newton matrix) of each stage's first step."""
     fit_hands: bool = True
     """Fit finger poses to the hand landmarks."""
     fit_face: bool = True

@@ -1,0 +1,43 @@
+"""Fitting: the configuration, the terms of the cost, the stages of the recipe, the start, and ``fit``.
+
+Imports the model, cameras, landmarks and solvers floors. A new term is a :class:`Term` subclass in ``_terms.py``
+(its residual and, if it has one, its analytic linearisation); a new stage is a :class:`Stage` in the recipe of
+:func:`fit_stages` (``_stages.py``), with its data and constants built in ``_problem.py``.
+"""
+
+from smplx_jax.fitting._config import DEFAULT_BODY_WEIGHTS, FitConfig
+from smplx_jax.fitting._fit import FitResult, FitStats, StageStats, fit, posed_keypoints, reprojection_error
+from smplx_jax.fitting._posing import FrameConstants, KeypointTable, PosedDerivatives, PosedFrame
+from smplx_jax.fitting._problem import FitProblem, prepare
+from smplx_jax.fitting._stages import Stage, StageFunction, fit_stages
+from smplx_jax.fitting._terms import KeypointTerm, PosePrior, Reprojection, RobustLoss, ShapePrior, Skeleton, Term
+from smplx_jax.fitting._variables import FRAME_FIELDS, Layout
+
+__all__ = [
+    "DEFAULT_BODY_WEIGHTS",
+    "FRAME_FIELDS",
+    "FitConfig",
+    "FitProblem",
+    "FitResult",
+    "FitStats",
+    "FrameConstants",
+    "KeypointTable",
+    "KeypointTerm",
+    "Layout",
+    "PosePrior",
+    "PosedDerivatives",
+    "PosedFrame",
+    "Reprojection",
+    "RobustLoss",
+    "ShapePrior",
+    "Skeleton",
+    "Stage",
+    "StageFunction",
+    "StageStats",
+    "Term",
+    "fit",
+    "fit_stages",
+    "posed_keypoints",
+    "prepare",
+    "reprojection_error",
+]

@@ -1,0 +1,227 @@
+"""Fit SMPL-X to multi-view keypoints: prepare, then run the stages of the recipe, window by window."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from smplx_jax.cameras import Cameras, project_jit
+from smplx_jax.fitting._config import FitConfig
+from smplx_jax.fitting._posing import FrameConstants
+from smplx_jax.fitting._problem import FitProblem, prepare
+from smplx_jax.fitting._stages import Stage
+from smplx_jax.fitting._variables import Layout
+from smplx_jax.landmarks import NUM_BODY_LANDMARKS, Keypoints
+from smplx_jax.model import BodyParams, SMPLXModel, pose_points
+from smplx_jax.solvers import SolveSettings, solve_sequence
+
+SHAPE_SAMPLE_FRAMES = 128
+"""Sequences longer than one window solve the shared betas first on this many evenly spread frames."""
+
+Progress = Callable[[str, int, int], None]
+"""(stage, frames done, frames total)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StageStats:
+    """What one stage did, summed over its windows."""
+
+    name: str
+    seconds: float
+    windows: int
+    initial_cost: float
+    """0.5 |r|^2 at the stage's start (the solver's cost)."""
+    cost: float
+    steps: tuple[int, ...]
+    """optimistix steps per window (the first of each evaluates its start)."""
+    accepted: tuple[int, ...]
+    results: tuple[str, ...]
+    """optimistix's outcome per window: 'successful' (stopped by rtol/atol) or 'nonlinear_max_steps_reached'."""
+
+
+@dataclasses.dataclass(frozen=True)
+class FitStats:
+    """Solver statistics and timings of a fit."""
+
+    stages: tuple[StageStats, ...]
+    timings: dict[str, float]
+    """Seconds: triangulate_s, initialise_s, one per stage (stage_<name>_s), total_s."""
+
+    def stage(self, name: str) -> StageStats:
+        return next(s for s in self.stages if s.name == name)
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """A fitted sequence.
+
+    Attributes:
+        params: BodyParams with a leading F axis (betas repeated per frame; the shared value is ``betas``).
+        betas: (B,) the body shape shared by the sequence.
+        joints: (F, 127, 3) world metres.
+        reprojection_error_px: (F, C) mean pixel error of the body keypoints used in each view, NaN where the view
+            saw none.
+        interpolated: (F,) frames without enough detections, filled from their neighbours.
+        swapped: (C, F) view-frames whose left/right labels were found swapped and repaired.
+        camera_names, fps, model_name, model_sha256: provenance.
+        stats: :class:`FitStats`.
+    """
+
+    params: BodyParams
+    betas: np.ndarray
+    joints: np.ndarray
+    reprojection_error_px: np.ndarray
+    interpolated: np.ndarray
+    swapped: np.ndarray
+    camera_names: tuple[str, ...]
+    fps: float
+    model_name: str
+    model_sha256: str
+    stats: FitStats
+
+    @property
+    def num_frames(self) -> int:
+        return self.joints.shape[0]
+
+
+def windows(num_frames: int, size: int, overlap: int) -> list[tuple[int, int]]:
+    """Overlapping [start, stop) windows of equal size covering the frames (the last one aligned to the end)."""
+    if num_frames <= size:
+        return [(0, num_frames)]
+    starts = list(range(0, num_frames - size, size - overlap)) + [num_frames - size]
+    return [(s, s + size) for s in sorted(set(starts))]
+
+
+def blend_windows(results: list[tuple[int, int, np.ndarray]], num_frames: int) -> np.ndarray:
+    """Average overlapping windows with linear ramps, so that the seams are continuous."""
+    total = np.zeros((num_frames,) + results[0][2].shape[1:])
+    weight = np.zeros(num_frames)
+    for start, stop, values in results:
+        length = stop - start
+        ramp = np.minimum(np.arange(1, length + 1), np.arange(length, 0, -1)).astype(np.float64)
+        total[start:stop] += ramp[:, None] * values
+        weight[start:stop] += ramp
+    return total / weight[:, None]
+
+
+def settings(config: FitConfig, stage: Stage, cg_iterations: int | None = None) -> SolveSettings:
+    return SolveSettings(iterations=stage.iterations, cg_iterations=config.cg_iterations if cg_iterations is None
+                         else cg_iterations, rtol=config.solver_rtol, atol=config.solver_atol,
+                         initial_damping=config.initial_damping)
+
+
+def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.ndarray,
+              progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray, StageStats]:
+    """Solve one stage over the sequence, in overlapping windows when it is long; returns (base, betas, stats)."""
+    t0 = time.perf_counter()
+    config, num_frames = problem.config, problem.num_frames
+    free = np.asarray(stage.free(problem.layout))
+    spans = windows(num_frames, config.window, config.window_overlap)
+    if stage.solve_shape and len(spans) > 1:
+        # one shape for the whole sequence: solve it on evenly spread frames, then keep it fixed. Without temporal
+        # terms the preconditioner is the exact system, so one CG iteration is the exact step.
+        sample = np.linspace(0, num_frames - 1, min(config.window, SHAPE_SAMPLE_FRAMES)).round().astype(int)
+        sampled = problem.sequence_problem(stage, base, betas, sample)
+        sampled = eqx.tree_at(lambda p: p.smoothing, sampled, jax.tree_util.tree_map(jnp.zeros_like, sampled.smoothing))
+        y, _ = solve_sequence(sampled, problem.start(stage, base, betas, sample), settings(config, stage, 1))
+        betas = np.asarray(y.shared)
+        stage = dataclasses.replace(stage, solve_shape=False, terms=tuple(t for t in stage.terms
+                                                                           if t.name != "shape_prior"))
+    results, stats = [], []
+    for start, stop in spans:
+        frames = slice(start, stop)
+        y, st = solve_sequence(problem.sequence_problem(stage, base, betas, frames),
+                               problem.start(stage, base, betas, frames), settings(config, stage))
+        results.append((start, stop, np.asarray(y.frames)))
+        stats.append(st)
+        if stage.solve_shape:
+            betas = np.asarray(y.shared)
+        if progress is not None:
+            progress(stage.name, stop, num_frames)
+    base = base.copy()
+    base[:, free] = blend_windows(results, num_frames) if len(results) > 1 else results[0][2]
+    summary = StageStats(
+        name=stage.name, seconds=time.perf_counter() - t0, windows=len(stats),
+        initial_cost=float(sum(float(s.initial_cost) for s in stats)), cost=float(sum(float(s.cost) for s in stats)),
+        steps=tuple(int(s.steps) for s in stats), accepted=tuple(int(s.accepted) for s in stats),
+        results=tuple(_result_name(s.result) for s in stats))
+    return base, betas, summary
+
+
+def _result_name(result) -> str:
+    import optimistix as optx
+
+    for name in ("successful", "nonlinear_max_steps_reached", "nonlinear_divergence"):
+        if result == getattr(optx.RESULTS, name):
+            return name
+    return "failed"
+
+
+def fit(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitConfig | None = None, *,
+        progress: Progress | None = None) -> FitResult:
+    """Fit the model to a multi-view keypoint sequence.
+
+    Stages (:func:`~smplx_jax.fitting.fit_stages`): swap repair and triangulation; shape from bone lengths and
+    placement from the torso; body pose against the triangulated skeleton; then every part against the 2D detections
+    in all views, with the shared betas and the temporal terms (Levenberg-Marquardt over the whole sequence inside
+    optimistix, in windows when it is long).
+
+    Args:
+        model: from :func:`smplx_jax.load_model`.
+        cameras: calibrated cameras; those named in ``keypoints.camera_names`` are used, in that order.
+        keypoints: :class:`smplx_jax.landmarks.Keypoints` (C views, F frames).
+        config: :class:`FitConfig` (defaults if None).
+        progress: optional callback ``(stage: str, frames_done: int, frames_total: int)``.
+    Returns:
+        :class:`FitResult`.
+    """
+    t_start = time.perf_counter()
+    problem = prepare(model, cameras, keypoints, config)
+    timings = dict(problem.timings)
+    base, betas = problem.base.copy(), problem.betas
+    stage_stats = []
+    for stage in problem.stages:
+        base, betas, stats = run_stage(problem, stage, base, betas, progress)
+        timings[f"stage_{stage.name}_s"] = stats.seconds
+        stage_stats.append(stats)
+    params = problem.params(base, betas)
+    last = problem.stages[-1]
+    keypoints_3d, joints = posed_keypoints(problem.constants(last, betas)["frame"], problem.layout,
+                                           jnp.asarray(base, model.dtype), jnp.asarray(betas, model.dtype))
+    error = reprojection_error(problem.cameras, np.asarray(keypoints_3d)[:, :NUM_BODY_LANDMARKS],
+                               problem.stacked[:, :, :NUM_BODY_LANDMARKS], problem.config.body_confidence_threshold)
+    timings["total_s"] = time.perf_counter() - t_start
+    return FitResult(
+        params=params, betas=np.asarray(betas), joints=np.asarray(joints), reprojection_error_px=error,
+        interpolated=~problem.placed, swapped=problem.swapped, camera_names=tuple(problem.cameras.names),
+        fps=problem.fps, model_name=model.name, model_sha256=model.sha256,
+        stats=FitStats(stages=tuple(stage_stats), timings=timings),
+    )
+
+
+@eqx.filter_jit
+def posed_keypoints(constants: FrameConstants, layout: Layout, base: Float[Array, "F N"], betas: Float[Array, "B"]
+                    ) -> tuple[Float[Array, "F K 3"], Float[Array, "F 127 3"]]:
+    """Fitted keypoints and the 127 joints of every frame from its per-frame vector and the shared betas."""
+    def one(b):
+        out = pose_points(constants.points_model, BodyParams(betas=betas, **layout.unpack(b)))
+        return constants.keypoints.gather(out.joints, out.points), out.joints
+
+    return jax.vmap(one)(base)
+
+
+def reprojection_error(cameras: Cameras, body_3d: np.ndarray, body_2d: np.ndarray, threshold: float) -> np.ndarray:
+    """(F, C) mean pixel distance between projected model body keypoints and confident detections."""
+    projected, _ = project_jit(cameras, jnp.asarray(body_3d))  # (F, C, 33, 2)
+    error = np.linalg.norm(np.asarray(projected) - np.moveaxis(body_2d[..., :2], 0, 1), axis=-1)
+    seen = np.moveaxis(body_2d[..., 2], 0, 1) > threshold
+    count = seen.sum(-1)
+    total = np.where(seen, error, 0.0).sum(-1)
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)

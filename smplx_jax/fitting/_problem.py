@@ -1,0 +1,250 @@
+"""A prepared fit: repaired detections, the triangulated skeleton, the start, and each stage's data.
+
+:func:`prepare` runs everything before the solves (swap repair, triangulation, shape from bone lengths, placement
+from the torso); :class:`FitProblem` then builds, for any stage, the solver's :class:`~smplx_jax.solvers.
+SequenceProblem` pieces (frame function, per-frame data, constants, smoothing), so that baselines and tests
+minimise exactly the cost the fit does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from smplx_jax.cameras import Cameras, Triangulation, triangulate
+from smplx_jax.fitting._config import FitConfig
+from smplx_jax.fitting._posing import FrameConstants, KeypointTable
+from smplx_jax.fitting._stages import Stage, StageFunction, fit_stages
+from smplx_jax.fitting._terms import Reprojection
+from smplx_jax.fitting._start import detect_swaps, fit_shape_to_bones, place_globally, repair_swaps
+from smplx_jax.fitting._variables import Layout
+from smplx_jax.landmarks import (KIND_JOINT, KIND_NONE, KIND_POINT, MEDIAPIPE_FOR_IBUG_17_67, NUM_BODY_LANDMARKS,
+                                 PART_NAMES, PART_SLICES, KeypointMap, Keypoints, LandmarkSelector, keypoint_map,
+                                 stack_parts)
+from smplx_jax.model import BodyParams, PointModel, SMPLXModel, pose_points, select_points
+from smplx_jax.solvers import SequenceProblem, SequenceVariables, Smoothing
+
+PRIOR_GROUPS = {"body_pose": "pose_reg_scale", "left_hand_pose": "hand_reg_scale", "right_hand_pose": "hand_reg_scale",
+                "jaw_pose": "expression_reg_scale", "leye_pose": "expression_reg_scale",
+                "reye_pose": "expression_reg_scale", "expression": "expression_reg_scale"}
+"""FitConfig scale of the pose prior of each per-frame field (global placement has none)."""
+
+
+def selected_landmarks(model: SMPLXModel, config: FitConfig) -> np.ndarray:
+    """Indices (into the 553 stacked Holistic landmarks) that the fit uses, in order: body, hands, face."""
+    table = keypoint_map(model)
+    chosen = list(range(NUM_BODY_LANDMARKS))
+    if config.fit_hands:
+        chosen += list(range(PART_SLICES["left_hand"].start, PART_SLICES["right_hand"].stop))
+    if config.fit_face:
+        face = PART_SLICES["face"].start
+        chosen += ([face + i for i in MEDIAPIPE_FOR_IBUG_17_67] if config.face_landmarks == "ibug"
+                   else list(range(face, PART_SLICES["face"].stop)))
+    chosen = np.array(chosen)
+    missing_body = [i for i in range(NUM_BODY_LANDMARKS) if table.kind[i] == KIND_NONE]
+    if missing_body:
+        raise ValueError(f"model {model.name}: its MediaPipe map has no entry for body landmarks {missing_body}")
+    return chosen[table.kind[chosen] != KIND_NONE]
+
+
+def part_runs(chosen: np.ndarray) -> dict[str, tuple[int, int]]:
+    """The [start, stop) run of each Holistic part among the chosen landmarks (parts with none left out)."""
+    runs = {}
+    for name in PART_NAMES:
+        inside = np.flatnonzero((chosen >= PART_SLICES[name].start) & (chosen < PART_SLICES[name].stop))
+        if len(inside):
+            runs[name] = (int(inside[0]), int(inside[-1]) + 1)
+    return runs
+
+
+def keypoint_table(table: KeypointMap, vertex_ids: np.ndarray, landmarks: np.ndarray, dtype) -> KeypointTable:
+    """Where the chosen landmarks sit among (joints, chosen vertices)."""
+    rows = (np.searchsorted(vertex_ids, table.vertices[landmarks]).clip(0, len(vertex_ids) - 1) if len(vertex_ids)
+            else np.zeros((len(landmarks), 3), np.int64))
+    is_point = table.kind[landmarks] == KIND_POINT
+    return KeypointTable(
+        joint_index=jnp.asarray(np.where(table.kind[landmarks] == KIND_JOINT, table.joint[landmarks], 0), jnp.int32),
+        point_rows=jnp.asarray(np.where(is_point[:, None], rows, 0), jnp.int32),
+        point_weights=jnp.asarray(table.weights[landmarks], dtype),
+        is_joint=jnp.asarray(table.kind[landmarks] == KIND_JOINT))
+
+
+def observation_weights(stacked: np.ndarray, chosen: np.ndarray, config: FitConfig) -> np.ndarray:
+    """(C, F, K) weights: part weight x per-keypoint weight x confidence (over its threshold) / views seeing it."""
+    confidence = stacked[:, :, chosen, 2].astype(np.float64)
+    is_body = chosen < NUM_BODY_LANDMARKS
+    is_hand = (chosen >= PART_SLICES["left_hand"].start) & (chosen < PART_SLICES["right_hand"].stop)
+    threshold = np.where(is_body, config.body_confidence_threshold, config.part_confidence_threshold)
+    seen = confidence > threshold
+    body_weights = np.asarray(config.body_keypoint_weights)[np.minimum(chosen, NUM_BODY_LANDMARKS - 1)]
+    per_keypoint = np.where(is_body, body_weights * config.body_weight,
+                            np.where(is_hand, config.hand_weight, config.face_weight))
+    views = np.maximum(seen.sum(0, keepdims=True), 1)
+    return np.where(seen, confidence * per_keypoint / views, 0.0)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FitProblem:
+    """A prepared fit (module docstring)."""
+
+    model: SMPLXModel
+    cameras: Cameras
+    config: FitConfig
+    layout: Layout
+    stages: tuple[Stage, ...]
+    """The recipe (:func:`~smplx_jax.fitting._stages.fit_stages`): start, then the joint solve."""
+    chosen: np.ndarray
+    """(K,) indices of the fitted landmarks among the 553 Holistic ones."""
+    stacked: np.ndarray
+    """(C, F, 553, 3) detections after the swap repair."""
+    swapped: np.ndarray
+    """(C, F) view-frames found swapped and repaired."""
+    placed: np.ndarray
+    """(F,) frames whose torso was triangulated (the others are interpolated)."""
+    triangulation: Triangulation
+    betas: np.ndarray
+    """(B,) start shape from the bone lengths."""
+    base: np.ndarray
+    """(F, N) start of every per-frame variable (global placement from the torso, the rest zero)."""
+    points_model: PointModel
+    vertex_ids: np.ndarray
+    """Vertices that the fitted landmarks use (the points model skins only these)."""
+    fps: float
+    timings: dict[str, float]
+
+    @property
+    def num_frames(self) -> int:
+        return self.base.shape[0]
+
+    @property
+    def solves_shape(self) -> bool:
+        return self.config.fit_shape and self.model.num_betas > 0
+
+    def stage(self, name: str) -> Stage:
+        return next(s for s in self.stages if s.name == name)
+
+    def frame_function(self, stage: Stage, analytic: bool | None = None) -> StageFunction:
+        """The stage's per-frame function; analytic Jacobians unless the model has pose correctives."""
+        analytic = self.points_model.posedirs is None if analytic is None else analytic
+        return StageFunction(layout=self.layout, free=stage.free(self.layout), terms=stage.terms, analytic=analytic)
+
+    def landmarks(self, stage: Stage) -> np.ndarray:
+        return self.chosen[:NUM_BODY_LANDMARKS] if stage.body_only else self.chosen
+
+    def constants(self, stage: Stage, betas: np.ndarray) -> dict:
+        dtype, config, layout = self.model.dtype, self.config, self.layout
+        table = keypoint_table(keypoint_map(self.model), self.vertex_ids, self.landmarks(stage), dtype)
+        free = np.asarray(stage.free(layout))
+        scale = np.zeros(layout.size)
+        for name, field in PRIOR_GROUPS.items():
+            scale[layout.offsets()[name]] = getattr(config, field)
+        constants = {
+            "frame": FrameConstants(points_model=self.points_model, cameras=self.cameras, keypoints=table,
+                                    betas=jnp.asarray(betas, dtype)),
+            "pose_prior": {"l2": jnp.asarray(config.reg_l2_weight * scale[free], dtype),
+                           "l1": jnp.asarray(config.reg_l1_weight * scale[free], dtype)},
+        }
+        if stage.solve_shape:
+            weight = config.reg_l2_weight * config.shape_reg_scale / self.num_frames
+            constants["shape_prior"] = {"weight": jnp.full((self.model.num_betas,), weight, dtype)}
+        return constants
+
+    def data(self, stage: Stage, base: np.ndarray | None = None) -> dict:
+        """Per-frame data of a stage (leading F axis on every leaf)."""
+        dtype, config = self.model.dtype, self.config
+        data = {"base": jnp.asarray(self.base if base is None else base, dtype)}
+        if stage.body_only:
+            tri = self.triangulation
+            weights = (np.where(np.isfinite(tri.points[..., 0]), tri.confidence, 0.0)
+                       * np.asarray(config.body_keypoint_weights))
+            data["skeleton"] = {"points": jnp.asarray(np.nan_to_num(tri.points), dtype),
+                                "weights": jnp.asarray(weights, dtype)}
+            return data
+        pixels = np.transpose(self.stacked[:, :, self.chosen, :2], (1, 2, 0, 3))  # (F, K, C, 2)
+        weights = np.transpose(observation_weights(self.stacked, self.chosen, config), (1, 2, 0))  # (F, K, C)
+        for term in stage.terms:
+            if isinstance(term, Reprojection):
+                data[term.name] = {"pixels": jnp.asarray(pixels[:, term.start:term.stop], dtype),
+                                   "weights": jnp.asarray(weights[:, term.start:term.stop], dtype)}
+        return data
+
+    def sequence_problem(self, stage: Stage, base: np.ndarray, betas: np.ndarray, frames: slice = slice(None),
+                         analytic: bool | None = None) -> SequenceProblem:
+        """The solver's problem of a stage over a range of frames, from per-frame base values and betas."""
+        data = jax.tree_util.tree_map(lambda a: a[frames], self.data(stage, base))
+        dtype = self.model.dtype
+        smoothing = Smoothing(variables=jnp.asarray(stage.smoothing_weights(self.layout), dtype),
+                              features=jnp.asarray(stage.smooth_joints, dtype))
+        return SequenceProblem(frame=self.frame_function(stage, analytic), data=data,
+                               constants=self.constants(stage, betas), smoothing=smoothing)
+
+    def start(self, stage: Stage, base: np.ndarray, betas: np.ndarray, frames: slice = slice(None)
+              ) -> SequenceVariables:
+        dtype = self.model.dtype
+        shared = jnp.asarray(betas, dtype) if stage.solve_shape else jnp.zeros((0,), dtype)
+        return SequenceVariables(jnp.asarray(base[frames][:, np.asarray(stage.free(self.layout))], dtype), shared)
+
+    def params(self, base: np.ndarray, betas: np.ndarray) -> BodyParams:
+        """BodyParams (leading F) from per-frame variables and the shared betas."""
+        dtype = self.model.dtype
+        values = self.layout.unpack(jnp.asarray(base, dtype))
+        return BodyParams(betas=jnp.broadcast_to(jnp.asarray(betas, dtype), (base.shape[0], self.model.num_betas)),
+                          **values)
+
+
+def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitConfig | None = None) -> FitProblem:
+    """Repair swaps, triangulate, and find the start of a fit (shape from bone lengths, placement from the torso)."""
+    config = FitConfig() if config is None else config
+    timings = {}
+    t_start = time.perf_counter()
+    cameras = cameras.select(keypoints.camera_names)
+    num_frames = keypoints.num_frames
+    if num_frames < 1:
+        raise ValueError("keypoints: 0 frames; expected at least one frame to fit")
+    chosen = selected_landmarks(model, config)
+    table = keypoint_map(model)
+
+    stacked = stack_parts(keypoints.parts())
+    hands = PART_SLICES["left_hand"].start, PART_SLICES["right_hand"].stop
+    parts = {name: stacked[:, :, PART_SLICES[name]] for name in ("body", "left_hand", "right_hand")}
+    swapped = (detect_swaps(cameras, parts["body"]) if config.swap_repair
+               else np.zeros((len(cameras.names), num_frames), bool))
+    if swapped.any():
+        repaired = repair_swaps(parts, swapped)
+        stacked = np.concatenate([repaired["body"], repaired["left_hand"], repaired["right_hand"],
+                                  stacked[:, :, hands[1]:]], axis=2)
+    tri = triangulate(cameras, stacked[:, :, :NUM_BODY_LANDMARKS], min_confidence=config.body_confidence_threshold)
+    timings["triangulate_s"] = time.perf_counter() - t_start
+
+    # only the vertices of the chosen landmarks are skinned
+    t0 = time.perf_counter()
+    vertex_ids = np.unique(table.vertices[chosen[table.kind[chosen] == KIND_POINT]].reshape(-1))
+    points_model = select_points(model, vertex_ids)
+    layout = Layout.of(model)
+    zeros = BodyParams.zeros(model)
+    body_fn = LandmarkSelector.build(table, vertex_ids, np.arange(NUM_BODY_LANDMARKS))
+    betas = fit_shape_to_bones(points_model, body_fn, zeros, tri.points)
+    rest_params = BodyParams(**{**zeros.as_dict(), "betas": jnp.asarray(betas, model.dtype)})
+    rest_out = jax.jit(pose_points)(points_model, rest_params)
+    rest_body = np.asarray(body_fn(rest_out.joints, rest_out.points))
+    orient, transl, placed = place_globally(rest_body, np.asarray(rest_out.joints[0]), tri.points, tri.confidence)
+    if not placed.any():
+        raise ValueError(
+            "keypoints: no frame has the torso (shoulders and hips) seen by two or more views with confidence above "
+            f"{config.body_confidence_threshold}; nothing to fit (check that the calibration matches the videos)"
+        )
+    base = {**{name: np.zeros((num_frames,) + shape) for name, shape in layout.fields},
+            "global_orient": orient, "transl": transl}
+    timings["initialise_s"] = time.perf_counter() - t0
+    solve_shape = config.fit_shape and model.num_betas > 0
+    return FitProblem(
+        model=model, cameras=cameras, config=config, layout=layout,
+        stages=fit_stages(config, part_runs(chosen), solve_shape), chosen=chosen,
+        stacked=np.nan_to_num(stacked), swapped=swapped, placed=placed, triangulation=tri, betas=betas,
+        base=layout.pack(base, (num_frames,)), points_model=points_model, vertex_ids=vertex_ids,
+        fps=float(keypoints.fps), timings=timings,
+    )

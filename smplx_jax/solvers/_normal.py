@@ -1,0 +1,168 @@
+"""The structured Gauss-Newton system of a sequence and its damped solve.
+
+H = J^T J of the sequence cost (see :mod:`smplx_jax.solvers._problem`) is never formed across frames. It is kept as
+per-frame blocks A_f (P, P), their coupling B_f (P, S) to the shared variables, the shared block C (S, S), and the
+feature Jacobians G_f (G, P), G^s_f (G, S); the temporal terms act through the second-difference operator D2 along
+the frame axis. The damped system (H + lambda D) d = -grad (D = diag H floored, Marquardt's scale-free damping) is
+solved by conjugate gradients, preconditioned by the exact inverse of its arrowhead part (per-frame blocks with the
+temporal terms' diagonal blocks, their coupling to the shared variables, the shared block), eliminating the frames
+first (Schur complement on the shared variables). Without temporal terms that preconditioner is the exact system,
+so one iteration gives the exact step.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from smplx_jax.solvers._linearisation import Linearisation
+from smplx_jax.solvers._problem import Smoothing, second_difference, second_difference_transpose
+
+MIN_DIAGONAL = 1e-6
+"""Floor of the damping diagonal relative to its mean, so that variables with no data stay well posed."""
+
+
+class NormalEquations(eqx.Module):
+    """H and the gradient of a sequence at one point, in the structured form of the module docstring."""
+
+    frame_blocks: Float[Array, "F P P"]
+    """A_f: the per-frame rows' J_x^T J_x (data and priors)."""
+    coupling: Float[Array, "F P S"]
+    """B_f = J_x^T J_s."""
+    shared_block: Float[Array, "S S"]
+    """C = sum_f J_s^T J_s."""
+    gradient_x: Float[Array, "F P"]
+    gradient_s: Float[Array, "S"]
+    features_x: Float[Array, "F G P"]
+    features_s: Float[Array, "F G S"]
+    preconditioner_x: Float[Array, "F P P"]
+    """A_f plus the temporal terms' diagonal blocks: what the preconditioner inverts per frame."""
+    preconditioner_s: Float[Array, "S S"]
+    """C plus the temporal terms' shared block (exact: diag of the two preconditioner blocks is diag H)."""
+    smoothing: Smoothing
+
+    @property
+    def coupled(self) -> bool:
+        return self.frame_blocks.shape[0] >= 3
+
+    def matvec(self, vx: Float[Array, "F P"], vs: Float[Array, "S"]) -> tuple[Array, Array]:
+        """H v, undamped."""
+        hx = jnp.einsum("fpq,fq->fp", self.frame_blocks, vx) + jnp.einsum("fps,s->fp", self.coupling, vs)
+        hs = jnp.einsum("fps,fp->s", self.coupling, vx) + self.shared_block @ vs
+        if self.coupled:
+            hx = hx + self.smoothing.variables[None, :] * second_difference_transpose(second_difference(vx))
+            dg = jnp.einsum("fgp,fp->fg", self.features_x, vx) + jnp.einsum("fgs,s->fg", self.features_s, vs)
+            q = self.smoothing.features * second_difference_transpose(second_difference(dg))
+            hx = hx + jnp.einsum("fgp,fg->fp", self.features_x, q)
+            hs = hs + jnp.einsum("fgs,fg->s", self.features_s, q)
+        return hx, hs
+
+
+def _gram_diagonal(num_frames: int, dtype) -> Float[Array, "F"]:
+    """Diagonal of D2^T D2: the sum of squared coefficients (1, -2, 1) that touch each frame (1, 5, 6, ..., 6, 5, 1)."""
+    ones = jnp.ones((num_frames - 2,), dtype)
+    zero = jnp.zeros((1,), dtype)
+    return (jnp.concatenate([ones, zero, zero]) + 4.0 * jnp.concatenate([zero, ones, zero])
+            + jnp.concatenate([zero, zero, ones]))
+
+
+def normal_equations(lin: Linearisation, frames: Float[Array, "F P"], smoothing: Smoothing) -> NormalEquations:
+    """Assemble the structured H and gradient from every frame's linearisation (leading F) at ``frames``."""
+    num_frames, num_x = frames.shape
+    num_s = lin.features.wrt_s.shape[-1]
+    dtype = frames.dtype
+    a = jnp.zeros((num_frames, num_x, num_x), dtype)
+    b = jnp.zeros((num_frames, num_x, num_s), dtype)
+    c = jnp.zeros((num_s, num_s), dtype)
+    grad_x = jnp.zeros((num_frames, num_x), dtype)
+    grad_s = jnp.zeros((num_s,), dtype)
+    for rows in lin.rows:
+        a = a + jnp.einsum("frp,frq->fpq", rows.wrt_x, rows.wrt_x)
+        b = b + jnp.einsum("frp,frs->fps", rows.wrt_x, rows.wrt_s)
+        c = c + jnp.einsum("frs,frt->st", rows.wrt_s, rows.wrt_s)
+        grad_x = grad_x + jnp.einsum("frp,fr->fp", rows.wrt_x, rows.residual)
+        grad_s = grad_s + jnp.einsum("frs,fr->s", rows.wrt_s, rows.residual)
+    diag_x = jnp.zeros((num_frames, num_x), dtype)
+    for d in lin.on_x:
+        diag_x = diag_x + d.derivative**2
+        grad_x = grad_x + d.derivative * d.residual
+    diag_s = jnp.zeros((num_s,), dtype)
+    for d in lin.on_s:
+        diag_s = diag_s + jnp.sum(d.derivative**2, axis=0)
+        grad_s = grad_s + jnp.sum(d.derivative * d.residual, axis=0)
+    a = a + jax.vmap(jnp.diag)(diag_x)
+    c = c + jnp.diag(diag_s)
+    gx, gs = lin.features.wrt_x, lin.features.wrt_s
+    block_x, block_s = a, c
+    if num_frames >= 3:
+        count = _gram_diagonal(num_frames, dtype)
+        smooth_g = smoothing.features * second_difference_transpose(second_difference(lin.features.residual))
+        grad_x = grad_x + smoothing.variables[None, :] * second_difference_transpose(second_difference(frames))
+        grad_x = grad_x + jnp.einsum("fgp,fg->fp", gx, smooth_g)
+        grad_s = grad_s + jnp.einsum("fgs,fg->s", gs, smooth_g)
+        block_x = a + smoothing.features * count[:, None, None] * jnp.einsum("fgp,fgq->fpq", gx, gx)
+        block_x = block_x + jax.vmap(jnp.diag)(count[:, None] * smoothing.variables[None, :])
+        moved_s = second_difference(gs)  # the shared variables move every frame at once: exact H_ss
+        block_s = c + smoothing.features * jnp.einsum("fgs,fgt->st", moved_s, moved_s)
+    return NormalEquations(frame_blocks=a, coupling=b, shared_block=c, gradient_x=grad_x, gradient_s=grad_s,
+                           features_x=gx, features_s=gs, preconditioner_x=block_x, preconditioner_s=block_s,
+                           smoothing=smoothing)
+
+
+def _dot(ux, us, vx, vs):
+    return jnp.sum(ux * vx) + jnp.sum(us * vs)
+
+
+def damped_step(normal: NormalEquations, damping: Float[Array, ""], cg_iterations: int
+                ) -> tuple[Float[Array, "F P"], Float[Array, "S"]]:
+    """Solve (H + damping D) d = -grad by preconditioned conjugate gradients (module docstring); returns d."""
+    diag_x = jnp.diagonal(normal.preconditioner_x, axis1=-2, axis2=-1)
+    diag_s = jnp.diagonal(normal.preconditioner_s)
+    floor = MIN_DIAGONAL * (jnp.mean(diag_x) + 1e-12)
+    damp_x = damping * jnp.maximum(diag_x, floor)
+    damp_s = damping * jnp.maximum(diag_s, floor)
+
+    def matvec(vx, vs):
+        hx, hs = normal.matvec(vx, vs)
+        return hx + damp_x * vx, hs + damp_s * vs
+
+    # The frame blocks are inverted explicitly once per step (Cholesky, then the inverse of its triangle): CG then
+    # applies them as batched matrix products, which XLA's CPU backend runs far faster than triangular solves.
+    chol_x = jnp.linalg.cholesky(normal.preconditioner_x + jax.vmap(jnp.diag)(damp_x))
+    eye = jnp.broadcast_to(jnp.eye(chol_x.shape[-1], dtype=chol_x.dtype), chol_x.shape)
+    chol_inverse = jax.scipy.linalg.solve_triangular(chol_x, eye, lower=True)
+    inverse_x = jnp.einsum("frp,frq->fpq", chol_inverse, chol_inverse)
+    num_s = normal.gradient_s.shape[0]
+    if num_s:
+        w_shared = inverse_x @ normal.coupling  # (F, P, S): (A_f + D)^-1 B_f
+        schur = normal.preconditioner_s + jnp.diag(damp_s) - jnp.einsum("fps,fpt->st", normal.coupling, w_shared)
+        chol_s = jnp.linalg.cholesky(schur)
+
+    def precondition(rx, rs):
+        wx = jnp.einsum("fpq,fq->fp", inverse_x, rx)
+        if not num_s:
+            return wx, rs
+        zs = jax.scipy.linalg.cho_solve((chol_s, True), rs - jnp.einsum("fps,fp->s", normal.coupling, wx))
+        return wx - jnp.einsum("fps,s->fp", w_shared, zs), zs
+
+    rx, rs = -normal.gradient_x, -normal.gradient_s
+    zx, zs = precondition(rx, rs)
+    state = (jnp.zeros_like(rx), jnp.zeros_like(rs), rx, rs, zx, zs, _dot(rx, rs, zx, zs))
+
+    def body(_, state):
+        dx, ds, rx, rs, px, ps, rz = state
+        hx, hs = matvec(px, ps)
+        denom = _dot(px, ps, hx, hs)
+        alpha = jnp.where(denom > 0, rz / jnp.where(denom > 0, denom, 1.0), 0.0)
+        dx, ds = dx + alpha * px, ds + alpha * ps
+        rx, rs = rx - alpha * hx, rs - alpha * hs
+        zx, zs = precondition(rx, rs)
+        rz_new = _dot(rx, rs, zx, zs)
+        beta = jnp.where(rz > 0, rz_new / jnp.where(rz > 0, rz, 1.0), 0.0)
+        return dx, ds, rx, rs, zx + beta * px, zs + beta * ps, rz_new
+
+    iterations = cg_iterations if normal.coupled else 1
+    dx, ds, *_ = jax.lax.fori_loop(0, iterations, body, state)
+    return dx, ds
