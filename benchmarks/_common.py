@@ -28,6 +28,8 @@ from typing import Any, Callable, Sequence
 import jax
 import numpy as np
 
+import _cache
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 if str(ROOT) not in sys.path:
@@ -89,16 +91,22 @@ def device_name() -> str:
     return f"{device.platform}: {device.device_kind}"
 
 
-def machine_info() -> dict[str, Any]:
-    """Where and with what a benchmark ran: CPU, cores, memory, load, JAX and its devices, package versions, git."""
+def load_average() -> list[float]:
+    """The 1-, 5- and 15-minute load averages now (NaN where the platform has none)."""
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return [round(v, 2) for v in load]
+
+
+def machine_info() -> dict[str, Any]:
+    """Where and with what a benchmark ran: CPU, cores, memory, load at the start, JAX and its devices, the
+    persistent compilation cache, package versions, git. :func:`finish` adds the load at the end."""
     return {
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "cpu_model": _cpu_model(),
         "cpu_count": os.cpu_count(),
         "cpu_affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
         "memory_gib": _memory_gib(),
-        "load_average_at_start": [round(v, 2) for v in load],
+        "load_average_at_start": load_average(),
         "platform": platform.platform(),
         "python": platform.python_version(),
         "jax_version": jax.__version__,
@@ -109,15 +117,32 @@ def machine_info() -> dict[str, Any]:
         "device": device_name(),
         "devices": [str(d) for d in jax.devices()],
         "x64": bool(jax.config.jax_enable_x64),
+        "compilation_cache": _cache.describe(),
         **_git_revision(),
     }
 
 
+def finish(info: dict[str, Any]) -> dict[str, Any]:
+    """Record the load average and the persistent compilation cache at the end of the run in ``info`` (before the
+    tables are printed); returns it."""
+    info["load_average_at_end"] = load_average()
+    info["compilation_cache_at_end"] = _cache.describe()
+    return info
+
+
 def describe_machine(info: dict[str, Any]) -> str:
-    """One line for the top of a printed table."""
-    load = info["load_average_at_start"]
+    """Two lines for the top of a printed table: the machine with its 1-minute load average at the start (and at the
+    end, once :func:`finish` has run), then the persistent compilation cache."""
+    load = f"load average (1 min) {info['load_average_at_start'][0]:.2f} at start"
+    if "load_average_at_end" in info:
+        load += f", {info['load_average_at_end'][0]:.2f} at end"
+    cores = info.get("cpu_affinity") or info["cpu_count"]
+    highest = max(info["load_average_at_start"][0], info.get("load_average_at_end", [0.0])[0])
+    if cores and highest > cores:
+        load += f" (above the {cores} usable cores: other work competed for the CPU, timings are inflated)"
     return (f"{info['cpu_model']}, {info['cpu_count']} cores, {info['memory_gib']} GiB; device {info['device']}; "
-            f"jax {info['jax_version']}; load average {load[0]:.1f} at start; {info['date']}")
+            f"jax {info['jax_version']}; {load}; {info['date']}\n"
+            f"{_cache.summary(info['compilation_cache'], info.get('compilation_cache_at_end'))}")
 
 
 # --------------------------------------------------------------------------------------------------------------------

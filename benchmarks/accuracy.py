@@ -21,6 +21,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import _cache  # noqa: E402
+
+CACHE = _cache.configure()  # before jax and smplx_jax are imported: the persistent cache off unless --cache
+
 import _common  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -65,16 +69,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, help="frames per sequence (default 100, quick 40)")
     parser.add_argument("--clean", action="store_true", help="no outliers, hand dropouts or swapped view")
     parser.add_argument("--budget-s", type=float, help="start no new case after this many seconds")
+    parser.add_argument(_cache.FLAG, action="store_true", help=_cache.HELP)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=_common.RESULTS / "accuracy.json")
     args = parser.parse_args(argv)
     _common.fill_defaults(args, QUICK, FULL)
 
+    if CACHE:
+        _cache.enable()
     info = _common.machine_info()
     model = smplx_jax.load_model()
     dtype = str(np.dtype(model.dtype))
     corruption = "clean" if args.clean else "5% outliers, 1/3 hand dropout, one view swapped for 20 frames"
-    print(f"accuracy: {_common.describe_machine(info)}; {dtype}; {args.frames} frames; {corruption}", flush=True)
+    print(f"accuracy: {dtype}; {args.frames} frames; {corruption}; {_common.describe_machine(info)}", flush=True)
     budget = _common.Budget(args.budget_s)
     rows, skipped = [], []
     for views in args.views:
@@ -87,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {views} views, {noise:g} px: MPJPE {row['mpjpe_mm']:.1f} mm, PA {row['pa_mpjpe_mm']:.1f} mm, "
                   f"hands {row['hands_mpjpe_mm']:.1f} mm ({row['fit_s']:.0f} s)", flush=True)
 
+    _common.finish(info)
     print()
     print(f"smplx_jax.fit accuracy, synthetic sequences of the bundled model, {args.frames} frames, {corruption}")
     print(_common.describe_machine(info))

@@ -1,29 +1,37 @@
 """Baselines for the fit-speed benchmark, all on the same :class:`smplx_jax.FitProblem` as the fitter.
 
-Every baseline minimises the per-frame part of the fitter's objective: ``problem.frame_function('full')`` (robust
-reprojection of body, hand and face keypoints in every view, L1 + L2 priors), with the betas fixed at the problem's
-start (``problem.betas``, from bone lengths) and no temporal term. The start is either ``problem.base`` (global
-placement from the torso, every other variable zero: a T-pose) or, by default, the fitter's own staged start
-(:func:`staged_start`: the body fitted to the triangulated skeleton, the state the fitter's full stage starts from).
-From the T-pose every per-frame method stays about 1 m off (the fitter's Cauchy loss, sigma 10 px, ignores the
-arms' residuals of hundreds of pixels), which says nothing about speed; the staged start makes the comparison one of
-solvers. The fitter also refines the betas and couples frames in time; the baselines do not, as the tools they
-stand for do not either.
+Every baseline minimises the per-frame part of the fitter's objective: the joint stage's frame function
+(``problem.frame_function(problem.stage("joint"))``: robust reprojection of body, hand and face keypoints in every
+view, L1 + L2 pose priors, the shape prior), 0.5 |r|^2 per frame, with the betas fixed at the problem's start
+(``problem.betas``, from bone lengths) and no temporal term. Its rows are already in IRLS form (sqrt(w rho') e with
+rho' under ``stop_gradient``, plus constant rows), so the gradient is the robust cost's and a Gauss-Newton model from
+autodiff Jacobians is the fitter's majoriser. The start is either ``problem.base`` (global placement from the torso,
+every other variable zero: a T-pose) or, by default, the fitter's own staged start (:func:`staged_start`: the start
+stage, body against the triangulated skeleton, run like ``fit`` runs it): the state the joint stage starts from. From
+the T-pose every per-frame method stays about 1 m off (the Cauchy loss, sigma 10 px, ignores the arms' residuals of
+hundreds of pixels), which says nothing about speed; the staged start makes the comparison one of solvers. The
+fitter also refines the betas and couples frames in time; the baselines do not, as the tools they stand for do not
+either.
 
 - :func:`scipy_least_squares`: ``scipy.optimize.least_squares`` (``method='lm'``, MINPACK's Levenberg-Marquardt)
   frame by frame, with the residual and its Jacobian (``jax.jacfwd``) jit-compiled once. ('trf', scipy's default,
-  reached the same cost 13x slower here: its SVD of the 1364 x 172 Jacobian took 1.8 s on the loaded 2-core machine.)
-- :func:`adam_fit`: gradient descent in the style of SMPLify-X / EasyMocap: Adam on the squared residuals summed over
-  all frames, a fixed iteration budget, in one jit-compiled ``lax.scan``.
-- :func:`optimistix_lm`: ``optimistix.least_squares`` with its ``LevenbergMarquardt``, vmapped over frames.
+  reached the same cost 13x slower here: its SVD of the Jacobian took 1.8 s per call on the loaded 2-core machine.)
+- :func:`adam_fit`: gradient descent in the style of SMPLify-X / EasyMocap: Adam on the objective summed over all
+  frames, a fixed iteration budget, in one jit-compiled ``lax.scan``.
+- :func:`optimistix_lm`: ``optimistix.least_squares`` with its ``LevenbergMarquardt`` at its best settings here
+  (normal equations by Cholesky, ``lineax.Normal(lineax.Cholesky())``, rather than the default QR), vmapped over
+  frames.
 - :func:`independent_lm`: this project's :func:`smplx_jax.solvers.solve_sequence` vmapped over single frames (no
-  temporal term), the like-for-like comparison with :func:`optimistix_lm`.
+  temporal term, betas fixed), the like-for-like comparison with :func:`optimistix_lm`.
 
-``PUBLISHED`` holds the reference points quoted in the project's issues (not re-measured here).
+Costs: :func:`frame_costs` evaluates every method's result with the same function (the joint stage's frame function
+at the given betas), so the reached objectives compare directly. ``PUBLISHED`` holds the reference points quoted in
+the project's issues (not re-measured here).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from typing import Any
@@ -34,8 +42,9 @@ import numpy as np
 
 import _common  # noqa: E402  (benchmarks/ is on sys.path: the scripts run from it)
 from smplx_jax.evaluation import mpjpe
-from smplx_jax._residuals import model_keypoints
-from smplx_jax.solvers import solve_sequence
+from smplx_jax.fitting import posed_keypoints
+from smplx_jax.fitting._fit import run_stage, settings
+from smplx_jax.solvers import SequenceProblem, SequenceVariables, solve_sequence
 
 NUM_BODY_JOINTS_EVALUATED = 55
 """MPJPE is over the 55 kinematic joints (0..54), world coordinates, no alignment."""
@@ -55,7 +64,7 @@ SCIPY_MAX_EVALUATIONS = 200
 """Guard on residual evaluations per frame (scipy's default is 100 x the number of variables)."""
 
 OPTIMISTIX_TOLERANCE = 1e-5
-"""rtol and atol of optimistix's Levenberg-Marquardt (its test is per residual element)."""
+"""rtol and atol of optimistix's Levenberg-Marquardt (its test is per residual element, max norm)."""
 OPTIMISTIX_MAX_STEPS = 256
 
 PUBLISHED = (
@@ -73,48 +82,71 @@ PUBLISHED = (
 # Shared pieces
 
 
-def staged_start(problem) -> tuple[np.ndarray, float]:
-    """The fitter's staged start: (F, P_all) variables after its body-against-3D stage, and the seconds it took
-    (its first call, so compile included)."""
-    from smplx_jax._fit import _solve_windows
+@dataclasses.dataclass(frozen=True)
+class FrameObjective:
+    """The joint stage's per-frame objective over some frames, betas fixed: what every baseline minimises.
 
-    config, dtype = problem.config, problem.model.dtype
-    base = problem.base.copy()
-    free = np.asarray(problem.free("body"))
+    ``sequence.frame.residuals(x_f, s, data_f, constants)`` gives the rows; their 0.5 |.|^2 is the frame's cost.
+    """
+
+    sequence: SequenceProblem
+    """The joint stage's problem over the chosen frames (its smoothing is not used)."""
+    x0: np.ndarray
+    """(F', P) start of the free variables."""
+    shared: jax.Array
+    """(S,) the frame function's shared variables, held constant: the betas when the joint stage solves them (S = B),
+    else empty (the betas then sit in the constants)."""
+    frames: np.ndarray
+    """(F',) the chosen frames."""
+    free: np.ndarray
+    """(P,) positions of the free variables in the per-frame vector (N,)."""
+    base: np.ndarray
+    """(F, N) every frame's vector at the start (the fixed fields keep these values)."""
+
+
+def joint_stage(problem):
+    return problem.stage("joint")
+
+
+def objective(problem, base: np.ndarray, betas: np.ndarray, frames: np.ndarray | None = None) -> FrameObjective:
+    """The joint stage's per-frame objective at per-frame vectors ``base`` (F, N, every frame of the problem), over
+    ``frames`` (default all), with the betas fixed at ``betas``."""
+    stage = joint_stage(problem)
+    frames = np.arange(problem.num_frames) if frames is None else np.asarray(frames)
+    sequence = problem.sequence_problem(stage, base, betas, frames)
+    start = problem.start(stage, base, betas, frames)
+    return FrameObjective(sequence=sequence, x0=np.asarray(start.frames, np.float64), shared=start.shared,
+                          frames=frames, free=np.asarray(stage.free(problem.layout)), base=np.asarray(base))
+
+
+def flat_rows(frame_fn, x, s, data_f, constants):
+    """One frame's residual rows as one vector (the frame function gives a pytree of them)."""
+    rows, _ = frame_fn.residuals(x, s, data_f, constants)
+    return jnp.concatenate([jnp.ravel(leaf) for leaf in jax.tree_util.tree_leaves(rows)])
+
+
+def staged_start(problem) -> tuple[np.ndarray, float]:
+    """The fitter's staged start: (F, N) per-frame vectors after its start stage (``run_stage`` as ``fit`` runs it),
+    and the seconds it took (its first call, so compile included)."""
     t0 = time.perf_counter()
-    x, _, _ = _solve_windows(problem.frame_function("body"), base[:, free], jnp.zeros((0,), dtype), problem.data(base),
-                             problem.constants(problem.betas), problem.smooth_weights("body"),
-                             config.smooth_joints_weight, config, config.init_iterations)
-    base[:, free] = x
+    base, _, _ = run_stage(problem, problem.stage("start"), problem.base.copy(), problem.betas)
     return base, time.perf_counter() - t0
 
 
-def start(problem, base: np.ndarray | None = None) -> tuple[np.ndarray, Any, Any, jax.Array]:
-    """(x0 (F, P) the full stage's free variables at ``base`` (default ``problem.base``), data, constants at the
-    start betas, empty shared vector)."""
-    base = problem.base if base is None else base
-    free = np.asarray(problem.free("full"))
-    dtype = problem.model.dtype
-    return (np.asarray(base[:, free], np.float64), problem.data(base), problem.constants(problem.betas),
-            jnp.zeros((0,), dtype))
-
-
-def full_variables(problem, x: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
-    """(F', P_all) per-frame variables: the problem's start with the full stage's free variables set to ``x``."""
-    base = np.array(problem.base if frames is None else problem.base[frames])
-    base[:, np.asarray(problem.free("full"))] = x
+def full_variables(goal: FrameObjective, x: np.ndarray) -> np.ndarray:
+    """(F, N) per-frame vectors: the objective's start with the free variables of its frames set to ``x`` (F', P)."""
+    base = np.array(goal.base)
+    base[np.ix_(goal.frames, goal.free)] = x
     return base
 
 
-@jax.jit
-def _joints(constants, params):
-    return jax.vmap(lambda p: model_keypoints(constants, p)[1])(params)
-
-
-def joints_of(problem, x: np.ndarray, betas: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
-    """(F', 127, 3) model joints of free variables ``x`` (F', P) with shape ``betas``."""
-    params = problem.params(full_variables(problem, x, frames), betas)
-    return np.asarray(_joints(problem.constants(betas), params))
+def joints_of(problem, base: np.ndarray, betas: np.ndarray) -> np.ndarray:
+    """(F', 127, 3) model joints of per-frame vectors ``base`` (F', N, any frames) with shape ``betas``."""
+    constants = problem.sequence_problem(joint_stage(problem), base, betas, slice(0, 1)).constants
+    dtype = problem.model.dtype
+    _, joints = posed_keypoints(constants["frame"], problem.layout, jnp.asarray(base, dtype),
+                                jnp.asarray(betas, dtype))
+    return np.asarray(joints)
 
 
 def body_mpjpe_mm(joints: np.ndarray, gt_joints: np.ndarray) -> float:
@@ -125,75 +157,79 @@ def body_mpjpe_mm(joints: np.ndarray, gt_joints: np.ndarray) -> float:
 
 @functools.partial(jax.jit, static_argnames=("frame_fn",))
 def _frame_costs(frame_fn, x, s, data, constants):
-    residuals = jax.vmap(lambda x_f, d_f: frame_fn(x_f, s, d_f, constants)[0])(x, data)
-    return jnp.sum(residuals**2, axis=-1)
+    rows = jax.vmap(lambda x_f, d_f: flat_rows(frame_fn, x_f, s, d_f, constants))(x, data)
+    return 0.5 * jnp.sum(rows**2, axis=-1)
 
 
-def frame_costs(problem, x: np.ndarray, betas: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
-    """(F',) per-frame objective (data + priors, no temporal term) at ``x`` with ``betas``: what the baselines
-    minimise, evaluated the same way for every method."""
+def frame_costs(problem, base: np.ndarray, betas: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
+    """(F',) per-frame objective 0.5 |r_f|^2 (the joint stage's frame function: data + priors, no temporal term) of
+    ``frames`` (default all) at per-frame vectors ``base`` (F, N) with ``betas``: what the baselines minimise,
+    evaluated the same way for every method."""
+    goal = objective(problem, base, betas, frames)
     dtype = problem.model.dtype
-    data = problem.data()
-    if frames is not None:
-        data = jax.tree_util.tree_map(lambda a: a[frames], data)
-    return np.asarray(_frame_costs(problem.frame_function("full"), jnp.asarray(x, dtype), jnp.zeros((0,), dtype), data,
-                                   problem.constants(betas)))
+    return np.asarray(_frame_costs(goal.sequence.frame, jnp.asarray(goal.x0, dtype), goal.shared,
+                                   goal.sequence.data, goal.sequence.constants))
 
 
-def _slice(tree, frames):
-    return jax.tree_util.tree_map(lambda a: a[frames], tree)
+def _slice(tree, frame):
+    return jax.tree_util.tree_map(lambda a: a[frame], tree)
+
+
+def _with_base(goal: FrameObjective, out: dict[str, Any]) -> dict[str, Any]:
+    """A baseline's output with "base" added: (F, N), its frames solved, the others at the start."""
+    return {**out, "base": full_variables(goal, out["x"])}
 
 
 # --------------------------------------------------------------------------------------------------------------------
 # (a) scipy.optimize.least_squares per frame
 
 
-def scipy_least_squares(problem, frames: np.ndarray, *, base: np.ndarray | None = None,
-                        tolerance: float = SCIPY_TOLERANCE,
+def scipy_least_squares(problem, frames: np.ndarray, base: np.ndarray, *, tolerance: float = SCIPY_TOLERANCE,
                         max_evaluations: int = SCIPY_MAX_EVALUATIONS) -> dict[str, Any]:
     """MINPACK Levenberg-Marquardt (``least_squares(method='lm')``), one frame at a time, JAX residuals and
     forward-mode Jacobians.
 
-    Returns {"x" (F', P), "compile_s" (first residual + Jacobian call), "seconds_per_frame" (solve time without the
-    compile, per frame), "evaluations" (mean residual evaluations per frame), "success" (fraction of frames scipy
-    reports converged)}.
+    Returns {"x" (F', P), "base" (F', N), "compile_s" (first residual + Jacobian call), "seconds_per_frame" (solve
+    time without the compile, per frame), "evaluations" (mean residual evaluations per frame), "success" (fraction of
+    frames scipy reports converged)}.
     """
     from scipy.optimize import least_squares
 
-    x0, data, constants, s = start(problem, base)
-    frame_fn = problem.frame_function("full")
+    goal = objective(problem, base, problem.betas, frames)
+    frame_fn, constants, s = goal.sequence.frame, goal.sequence.constants, goal.shared
     dtype = problem.model.dtype
 
-    def residual(x, d, c):
-        return frame_fn(x, s, d, c)[0]
+    def residual(x, d):
+        return flat_rows(frame_fn, x, s, d, constants)
 
     residual_jit = jax.jit(residual)
     jacobian_jit = jax.jit(jax.jacfwd(residual))
-    host = jax.tree_util.tree_map(np.asarray, data)
+    host = jax.tree_util.tree_map(np.asarray, goal.sequence.data)
     t0 = time.perf_counter()
-    first = _slice(host, int(frames[0]))
-    jax.block_until_ready(residual_jit(jnp.asarray(x0[frames[0]], dtype), first, constants))
-    jax.block_until_ready(jacobian_jit(jnp.asarray(x0[frames[0]], dtype), first, constants))
+    first = _slice(host, 0)
+    jax.block_until_ready(residual_jit(jnp.asarray(goal.x0[0], dtype), first))
+    jax.block_until_ready(jacobian_jit(jnp.asarray(goal.x0[0], dtype), first))
     compile_s = time.perf_counter() - t0
 
     out, evaluations, success = [], [], []
     t0 = time.perf_counter()
-    for f in frames:
-        d = _slice(host, int(f))
+    for f in range(len(goal.x0)):
+        d = _slice(host, f)
         solution = least_squares(
-            lambda x: np.asarray(residual_jit(jnp.asarray(x, dtype), d, constants), np.float64),
-            x0[f], jac=lambda x: np.asarray(jacobian_jit(jnp.asarray(x, dtype), d, constants), np.float64),
+            lambda x, d=d: np.asarray(residual_jit(jnp.asarray(x, dtype), d), np.float64),
+            goal.x0[f], jac=lambda x, d=d: np.asarray(jacobian_jit(jnp.asarray(x, dtype), d), np.float64),
             method="lm", ftol=tolerance, xtol=tolerance, gtol=tolerance, max_nfev=max_evaluations)
         out.append(solution.x)
         evaluations.append(solution.nfev)
         success.append(solution.status > 0)
     elapsed = time.perf_counter() - t0
-    return {"x": np.stack(out), "compile_s": compile_s, "seconds_per_frame": elapsed / len(frames),
-            "evaluations": float(np.mean(evaluations)), "success": float(np.mean(success))}
+    return _with_base(goal, {
+        "x": np.stack(out), "compile_s": compile_s, "seconds_per_frame": elapsed / len(frames),
+        "evaluations": float(np.mean(evaluations)), "success": float(np.mean(success))})
 
 
 # --------------------------------------------------------------------------------------------------------------------
-# (b) Adam on the summed loss
+# (b) Adam on the summed objective
 
 
 @functools.partial(jax.jit, static_argnames=("frame_fn", "iterations"))
@@ -201,8 +237,8 @@ def _adam(frame_fn, x0, s, data, constants, learning_rate, *, iterations: int):
     b1, b2 = ADAM_BETAS
 
     def loss(x):
-        residuals = jax.vmap(lambda x_f, d_f: frame_fn(x_f, s, d_f, constants)[0])(x, data)
-        return jnp.sum(residuals**2)
+        rows = jax.vmap(lambda x_f, d_f: flat_rows(frame_fn, x_f, s, d_f, constants))(x, data)
+        return 0.5 * jnp.sum(rows**2)
 
     def step(state, _):
         x, m, v, t = state
@@ -220,23 +256,24 @@ def _adam(frame_fn, x0, s, data, constants, learning_rate, *, iterations: int):
     return x, history
 
 
-def adam_fit(problem, frames: np.ndarray, *, base: np.ndarray | None = None, iterations: int = ADAM_ITERATIONS,
+def adam_fit(problem, frames: np.ndarray, base: np.ndarray, *, iterations: int = ADAM_ITERATIONS,
              learning_rate: float = ADAM_LEARNING_RATE) -> dict[str, Any]:
-    """Adam on sum over frames of |r_f|^2, all frames at once (one vmapped loss, reverse-mode gradient).
+    """Adam on sum over frames of 0.5 |r_f|^2, all frames at once (one vmapped loss, reverse-mode gradient).
 
-    Returns {"x", "compile_s" (first call minus the second), "seconds_per_frame" (second call / F'),
-    "iterations", "loss_history" (first and last)}.
+    Returns {"x", "base", "compile_s" (first call minus the second), "seconds_per_frame" (second call / F'),
+    "iterations", "loss_first_last"}.
     """
-    x0, data, constants, s = start(problem, base)
+    goal = objective(problem, base, problem.betas, frames)
     dtype = problem.model.dtype
-    args = (problem.frame_function("full"), jnp.asarray(x0[frames], dtype), s, _slice(data, frames), constants,
-            jnp.asarray(learning_rate, dtype))
+    args = (goal.sequence.frame, jnp.asarray(goal.x0, dtype), goal.shared, goal.sequence.data,
+            goal.sequence.constants, jnp.asarray(learning_rate, dtype))
     timing = _common.time_call(lambda: _adam(*args, iterations=iterations), repeats=1)
     first, steady, (x, history) = timing["first_s"], timing["median_s"], timing["result"]
     history = np.asarray(history)
-    return {"x": np.asarray(x, np.float64), "compile_s": max(first - steady, 0.0),
-            "seconds_per_frame": steady / len(frames), "iterations": iterations,
-            "loss_first_last": [float(history[0]), float(history[-1])]}
+    return _with_base(goal, {
+        "x": np.asarray(x, np.float64), "compile_s": max(first - steady, 0.0),
+        "seconds_per_frame": steady / len(frames), "iterations": iterations,
+        "loss_first_last": [float(history[0]), float(history[-1])]})
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -245,60 +282,78 @@ def adam_fit(problem, frames: np.ndarray, *, base: np.ndarray | None = None, ite
 
 @functools.partial(jax.jit, static_argnames=("frame_fn", "tolerance", "max_steps"))
 def _optimistix(frame_fn, x0, s, data, constants, *, tolerance: float, max_steps: int):
+    import lineax as lx
     import optimistix as optx
 
-    solver = optx.LevenbergMarquardt(rtol=tolerance, atol=tolerance)
+    solver = optx.LevenbergMarquardt(rtol=tolerance, atol=tolerance, linear_solver=lx.Normal(lx.Cholesky()))
 
     def one(x, d):
-        solution = optx.least_squares(lambda z, args: frame_fn(z, s, args, constants)[0], solver, x, args=d,
-                                      max_steps=max_steps, throw=False)
+        solution = optx.least_squares(lambda z, args: frame_fn.residuals(z, s, args, constants)[0], solver, x,
+                                      args=d, max_steps=max_steps, throw=False)
         return solution.value, solution.result == optx.RESULTS.successful, solution.stats["num_steps"]
 
     return jax.vmap(one)(x0, data)
 
 
-def optimistix_lm(problem, frames: np.ndarray, *, base: np.ndarray | None = None,
-                  tolerance: float = OPTIMISTIX_TOLERANCE, max_steps: int = OPTIMISTIX_MAX_STEPS) -> dict[str, Any]:
-    """``optx.least_squares(LevenbergMarquardt(rtol, atol))`` (default linear solver: QR) inside ``jax.vmap`` over
-    frames: a vmapped while loop, so every frame runs as many steps as the slowest.
+def optimistix_lm(problem, frames: np.ndarray, base: np.ndarray, *, tolerance: float = OPTIMISTIX_TOLERANCE,
+                  max_steps: int = OPTIMISTIX_MAX_STEPS) -> dict[str, Any]:
+    """``optx.least_squares(LevenbergMarquardt(rtol, atol, linear_solver=lx.Normal(lx.Cholesky())))`` on the frame
+    function's residual pytree, inside ``jax.vmap`` over frames: a vmapped while loop, so every frame runs as many
+    steps as the slowest.
 
-    Returns {"x", "compile_s", "seconds_per_frame", "steps" (per frame), "success" (fraction)}.
+    Returns {"x", "base", "compile_s", "seconds_per_frame", "steps" (per frame), "success" (fraction)}.
     """
-    x0, data, constants, s = start(problem, base)
+    goal = objective(problem, base, problem.betas, frames)
     dtype = problem.model.dtype
-    args = (problem.frame_function("full"), jnp.asarray(x0[frames], dtype), s, _slice(data, frames), constants)
+    args = (goal.sequence.frame, jnp.asarray(goal.x0, dtype), goal.shared, goal.sequence.data,
+            goal.sequence.constants)
     timing = _common.time_call(lambda: _optimistix(*args, tolerance=tolerance, max_steps=max_steps), repeats=1)
     first, steady, (x, ok, steps) = timing["first_s"], timing["median_s"], timing["result"]
-    return {"x": np.asarray(x, np.float64), "compile_s": max(first - steady, 0.0),
-            "seconds_per_frame": steady / len(frames), "steps": np.asarray(steps).tolist(),
-            "success": float(np.mean(np.asarray(ok)))}
+    return _with_base(goal, {
+        "x": np.asarray(x, np.float64), "compile_s": max(first - steady, 0.0),
+        "seconds_per_frame": steady / len(frames), "steps": np.asarray(steps).tolist(),
+        "success": float(np.mean(np.asarray(ok)))})
 
 
 # --------------------------------------------------------------------------------------------------------------------
 # (d) this project's LM on independent frames
 
 
-@functools.partial(jax.jit, static_argnames=("frame_fn", "iterations"))
-def _independent(frame_fn, x0, s, data, constants, *, iterations: int):
-    zeros = jnp.zeros((x0.shape[-1],), x0.dtype)
+def fixed_shape_stage(problem):
+    """The joint stage with the betas held fixed: no shared variables and no shape prior (its rows are constant when
+    the betas are), as ``run_stage`` itself does after solving the shape of a long sequence on a sample."""
+    stage = joint_stage(problem)
+    return dataclasses.replace(stage, solve_shape=False, terms=tuple(t for t in stage.terms if t.name != "shape_prior"))
 
+
+@functools.partial(jax.jit, static_argnames=("settings_",))
+def _independent(sequence: SequenceProblem, x0, *, settings_):
     def one(x, d):
-        x_out, _, stats = solve_sequence(frame_fn, x[None], s, jax.tree_util.tree_map(lambda a: a[None], d),
-                                         constants, zeros, 0.0, iterations=iterations, cg_iterations=1)
-        return x_out[0], stats.cost
+        single = SequenceProblem(frame=sequence.frame, data=jax.tree_util.tree_map(lambda a: a[None], d),
+                                 constants=sequence.constants, smoothing=sequence.smoothing)
+        y, stats = solve_sequence(single, SequenceVariables(x[None], jnp.zeros((0,), x.dtype)), settings_)
+        return y.frames[0], stats.steps
 
-    return jax.vmap(one)(x0, data)
+    return jax.vmap(one)(x0, sequence.data)
 
 
-def independent_lm(problem, frames: np.ndarray, *, base: np.ndarray | None = None,
-                   iterations: int | None = None) -> dict[str, Any]:
-    """:func:`smplx_jax.solvers.solve_sequence` on one frame at a time (vmapped; no temporal term, betas fixed):
-    a fixed number of LM iterations, forward-mode Jacobians, Marquardt damping, exact per-frame Cholesky step."""
-    iterations = problem.config.iterations if iterations is None else iterations
-    x0, data, constants, s = start(problem, base)
+def independent_lm(problem, frames: np.ndarray, base: np.ndarray) -> dict[str, Any]:
+    """:func:`smplx_jax.solvers.solve_sequence` on one frame at a time (vmapped; no temporal term, betas fixed),
+    with the joint stage's settings (``fitting._fit.settings``): its step budget and tolerances, analytic
+    Jacobians, Marquardt damping and Nielsen's rule, the exact per-frame Cholesky step.
+
+    Minimises the joint stage's frame function without the shape prior (:func:`fixed_shape_stage`), whose rows are
+    constant with the betas fixed; its result is scored with :func:`frame_costs` like every other method.
+    """
+    stage = fixed_shape_stage(problem)
     dtype = problem.model.dtype
-    args = (problem.frame_function("full"), jnp.asarray(x0[frames], dtype), s, _slice(data, frames), constants)
-    timing = _common.time_call(lambda: _independent(*args, iterations=iterations), repeats=1)
-    first, steady, (x, _) = timing["first_s"], timing["median_s"], timing["result"]
-    return {"x": np.asarray(x, np.float64), "compile_s": max(first - steady, 0.0),
-            "seconds_per_frame": steady / len(frames), "iterations": iterations}
+    sequence = problem.sequence_problem(stage, base, problem.betas, np.asarray(frames))
+    x0 = problem.start(stage, base, problem.betas, np.asarray(frames)).frames
+    solve = settings(problem.config, stage, cg_iterations=1)
+    timing = _common.time_call(lambda: _independent(sequence, jnp.asarray(x0, dtype), settings_=solve), repeats=1)
+    first, steady, (x, steps) = timing["first_s"], timing["median_s"], timing["result"]
+    goal = objective(problem, base, problem.betas, frames)
+    return _with_base(goal, {
+        "x": np.asarray(x, np.float64), "compile_s": max(first - steady, 0.0),
+        "seconds_per_frame": steady / len(frames), "iterations": stage.iterations,
+        "steps": np.asarray(steps).tolist()})

@@ -4,11 +4,12 @@ One synthetic sequence of the bundled open model is generated once on the host (
 ``--generate-frames`` frames, the quality-bar corruptions) and played forwards and backwards in turn up to
 ``max(--frames)`` frames (continuous motion; generating 10,000 frames directly takes minutes of host time); smaller
 cases take the first frames and evenly spaced views of it. For each (views, window, frames) case, ``smplx_jax.fit``
-runs once to compile (the first call of a window size compiles; longer sequences reuse it, window by window) and once
-more for the steady state: frames/s = frames / steady seconds. The window (``FitConfig.window``, frames solved at
-once) is the batch size that fills the device: 256 is the library default, sized for a CPU; larger windows keep an
-accelerator busy. Cases run in order; a case is skipped when the previous one predicts that it would end after
-``--budget-s``, so the script ends in under 5 minutes whatever the card. Memory: peak host RSS sampled during the
+runs once to compile (the first call of a window size compiles; longer sequences reuse it, window by window; JAX's
+persistent compilation cache is off unless ``--cache``, so that compile is cold) and once more for the steady state:
+frames/s = frames / steady seconds. The window (``FitConfig.window``, frames solved at once) is the batch size that
+fills the device: 256 is the library default, sized for a CPU; larger windows keep an accelerator busy. Cases run
+in order; a case is skipped when the previous one predicts that it would end after ``--budget-s``, so the script
+ends in under 5 minutes whatever the card. Memory: peak host RSS sampled during the
 steady call and, where the device reports it, the device's ``peak_bytes_in_use`` (a process-wide high-water mark).
 
     python benchmarks/gpu.py                 # on a machine with an accelerator
@@ -22,6 +23,10 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _cache  # noqa: E402
+
+CACHE = _cache.configure()  # before jax and smplx_jax are imported: the persistent cache off unless --cache
 
 import _common  # noqa: E402
 import jax  # noqa: E402
@@ -90,18 +95,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--generate-frames", type=int, default=1000,
                         help="frames generated before the ping-pong extension (default 1000)")
     parser.add_argument("--budget-s", type=float, help="start no new case after this many seconds (default 240)")
+    parser.add_argument(_cache.FLAG, action="store_true", help=_cache.HELP)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=_common.RESULTS / "gpu.json")
     args = parser.parse_args(argv)
     _common.fill_defaults(args, QUICK, FULL)
 
     print("jax.devices():", jax.devices(), flush=True)
+    if CACHE:
+        _cache.enable()
     info = _common.machine_info()
     if jax.devices()[0].platform == "cpu" and not args.quick:
         print("warning: no accelerator; this is the CPU (use --quick here)", flush=True)
     model = smplx_jax.load_model()
     dtype = str(np.dtype(model.dtype))
-    print(f"gpu fit speed: {_common.describe_machine(info)}; {dtype}", flush=True)
+    print(f"gpu fit speed, {dtype}: {_common.describe_machine(info)}", flush=True)
     budget = _common.Budget(args.budget_s)
     max_views, max_frames = max(args.views), max(args.frames)
     generated = min(args.generate_frames, max_frames)
@@ -130,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {views:2d} views {frames:6d} frames window {window:5d}: first call {row['first_call_s']:.1f}"
                       f" s, steady {row['steady_s']:.2f} s, {row['fps']:.1f} frames/s{device_mb}", flush=True)
 
+    _common.finish(info)
     print()
     print(f"smplx_jax.fit on {info['device']} ({', '.join(info['devices'])}), {dtype}, body+hands+face")
     print(_common.describe_machine(info))
