@@ -385,3 +385,24 @@ def test_config_defaults_are_valid_and_frozen():
     assert len(config.body_keypoint_weights) == 33
     with pytest.raises(dataclasses.FrozenInstanceError):
         config.iterations = 3  # type: ignore[misc]
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Compilation
+
+
+def test_second_fit_of_the_same_shapes_compiles_nothing(model, sequence, fitted, caplog):
+    """A second fit of a sequence of the same shapes reuses every compiled program: JAX logs no tracing and no
+    compilation (``jax_log_compiles``) while it runs."""
+    import logging
+
+    previous = jax.config.jax_log_compiles
+    jax.config.update("jax_log_compiles", True)
+    try:
+        with caplog.at_level(logging.DEBUG, logger="jax"):
+            smplx_jax.fit(model, sequence.cameras, sequence.keypoints)
+    finally:
+        jax.config.update("jax_log_compiles", previous)
+    compiled = [r.getMessage() for r in caplog.records if "Compiling" in r.getMessage()
+                or "Finished tracing" in r.getMessage() or "XLA compilation" in r.getMessage()]
+    assert not compiled, f"the second fit traced or compiled {len(compiled)} programs, e.g. {compiled[:3]}"

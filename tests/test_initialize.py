@@ -16,14 +16,15 @@ from smplx_jax.fitting._start import (
     BODY_SWAP,
     BONES,
     TORSO,
-    body_landmarks_rest,
     chirality,
     detect_swaps,
     fit_shape_to_bones,
     place_globally,
     procrustes,
     repair_swaps,
+    rest_landmarks_affine,
 )
+from smplx_jax.fitting._problem import keypoint_table
 from smplx_jax.evaluation import synthetic_sequence
 from smplx_jax.landmarks import KIND_POINT, LandmarkSelector, keypoint_map
 
@@ -189,6 +190,32 @@ def body_model_parts(model):
     return points_model, LandmarkSelector.build(table, vertex_ids, body), smplx_jax.BodyParams.zeros(model)
 
 
+def body_landmarks_rest(points_model, body_fn, betas, template):
+    """The forward pass's body landmarks (33, 3) in the rest pose for these betas (the independent reference)."""
+    params = smplx_jax.BodyParams(**{**template.as_dict(), "betas": jnp.asarray(betas)})
+    out = smplx_jax.pose_points(points_model, params)
+    return np.asarray(body_fn(out.joints, out.points))
+
+
+def affine_rest(model, points_model):
+    table = keypoint_map(model)
+    body = np.arange(33)
+    vertex_ids = np.unique(table.vertices[body[table.kind[body] == KIND_POINT]].reshape(-1))
+    return rest_landmarks_affine(points_model, keypoint_table(table, vertex_ids, body, np.float64))
+
+
+def test_rest_landmarks_are_affine_in_the_betas(model):
+    """A + D betas equals the forward pass in the zero pose, at random betas (the bones and torso landmarks; the
+    knuckles 17-22 follow the hands' mean pose in the forward pass)."""
+    points_model, body_fn, zeros = body_model_parts(model)
+    a, d = affine_rest(model, points_model)
+    rows = np.setdiff1d(np.arange(33), np.arange(17, 23))
+    for seed in range(3):
+        betas = np.random.default_rng(seed).normal(size=model.num_betas)
+        np.testing.assert_allclose((a + d @ betas)[rows], body_landmarks_rest(points_model, body_fn, betas, zeros)[rows],
+                                   atol=1e-8)
+
+
 def bone_lengths(landmarks) -> np.ndarray:
     landmarks = np.asarray(landmarks)
     return np.linalg.norm(landmarks[BONES[:, 0]] - landmarks[BONES[:, 1]], axis=-1)
@@ -200,7 +227,7 @@ def bones(model, clean_sequence):
     seq = clean_sequence
     points_model, body_fn, zeros = body_model_parts(model)
     tri = smplx_jax.triangulate(seq.cameras, seq.keypoints.body, min_confidence=0.5)
-    betas = fit_shape_to_bones(points_model, body_fn, zeros, tri.points)
+    betas = fit_shape_to_bones(affine_rest(model, points_model), tri.points)
     assert betas.shape == (model.num_betas,) and np.all(np.isfinite(betas))
     return {
         "true": bone_lengths(body_landmarks_rest(points_model, body_fn, seq.params.betas[0], zeros)),
@@ -224,5 +251,5 @@ def test_fit_shape_to_bones_matches_the_bone_lengths(bones):
 
 def test_fit_shape_to_bones_without_data_keeps_the_mean_shape(model):
     points_model, body_fn, zeros = body_model_parts(model)
-    betas = fit_shape_to_bones(points_model, body_fn, zeros, np.full((5, 33, 3), np.nan))
+    betas = fit_shape_to_bones(affine_rest(model, points_model), np.full((5, 33, 3), np.nan))
     np.testing.assert_array_equal(betas, np.zeros(model.num_betas))

@@ -5,6 +5,7 @@ Imports the model, cameras, landmarks and solvers floors. A new term is a :class
 :func:`fit_stages` (``_stages.py``), with its data and constants built in ``_problem.py``.
 """
 
+from smplx_jax.fitting._cache import CACHE_ENV, enable_compilation_cache
 from smplx_jax.fitting._config import DEFAULT_BODY_WEIGHTS, FitConfig
 from smplx_jax.fitting._fit import FitResult, FitStats, StageStats, fit, posed_keypoints, reprojection_error
 from smplx_jax.fitting._posing import FrameConstants, KeypointTable, PosedDerivatives, PosedFrame
@@ -14,6 +15,7 @@ from smplx_jax.fitting._terms import KeypointTerm, PosePrior, Reprojection, Robu
 from smplx_jax.fitting._variables import FRAME_FIELDS, Layout
 
 __all__ = [
+    "CACHE_ENV",
     "DEFAULT_BODY_WEIGHTS",
     "FRAME_FIELDS",
     "FitConfig",
@@ -35,6 +37,7 @@ __all__ = [
     "StageFunction",
     "StageStats",
     "Term",
+    "enable_compilation_cache",
     "fit",
     "fit_stages",
     "posed_keypoints",

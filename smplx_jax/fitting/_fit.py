@@ -13,6 +13,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from smplx_jax.cameras import Cameras, project_jit
+from smplx_jax.fitting._cache import enable_compilation_cache
 from smplx_jax.fitting._config import FitConfig
 from smplx_jax.fitting._posing import FrameConstants
 from smplx_jax.fitting._problem import FitProblem, prepare
@@ -179,9 +180,13 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitCo
         keypoints: :class:`smplx_jax.landmarks.Keypoints` (C views, F frames).
         config: :class:`FitConfig` (defaults if None).
         progress: optional callback ``(stage: str, frames_done: int, frames_total: int)``.
+
+    JAX's persistent compilation cache is turned on at the first call (``SMPLX_JAX_CACHE``: its folder, or ``off``).
+
     Returns:
         :class:`FitResult`.
     """
+    enable_compilation_cache()
     t_start = time.perf_counter()
     problem = prepare(model, cameras, keypoints, config)
     timings = dict(problem.timings)

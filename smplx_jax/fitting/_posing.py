@@ -89,7 +89,7 @@ def _variable_runs(layout: Layout, free: tuple[int, ...]) -> tuple[tuple, ...]:
     coordinates a..b one to one; ('transl', a, b) translation axes; ('pca', right, a, b) hand PCA coefficients;
     ('none', a, b) variables whose derivative is added separately (expression)."""
     offsets = layout.offsets()
-    targets = []
+    targets: list[tuple] = []
     for column in free:
         name = next(n for n, sl in offsets.items() if sl.start <= column < sl.stop)
         k = column - offsets[name].start

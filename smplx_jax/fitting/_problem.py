@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -20,14 +21,17 @@ from smplx_jax.fitting._config import FitConfig
 from smplx_jax.fitting._posing import FrameConstants, KeypointTable
 from smplx_jax.fitting._stages import Stage, StageFunction, fit_stages
 from smplx_jax.fitting._terms import Reprojection
-from smplx_jax.fitting._start import detect_swaps, fit_shape_to_bones, place_globally, repair_swaps
+from smplx_jax.fitting._start import (detect_swaps, fit_shape_to_bones, place_globally, repair_swaps,
+                                     rest_landmarks_affine)
 from smplx_jax.fitting._variables import Layout
 from smplx_jax.landmarks import (KIND_JOINT, KIND_NONE, KIND_POINT, MEDIAPIPE_FOR_IBUG_17_67, NUM_BODY_LANDMARKS,
-                                 PART_NAMES, PART_SLICES, KeypointMap, Keypoints, LandmarkSelector, keypoint_map,
+                                 PART_NAMES, PART_SLICES, KeypointMap, Keypoints, keypoint_map,
                                  stack_parts)
-from smplx_jax.model import BodyParams, PointModel, SMPLXModel, pose_points, select_points
+from smplx_jax.model import BodyParams, PointModel, SMPLXModel, select_points
 from smplx_jax.solvers import SequenceProblem, SequenceVariables, Smoothing
 
+Frames = slice | np.ndarray
+"""A range of frames, or an index array of frames."""
 PRIOR_GROUPS = {"body_pose": "pose_reg_scale", "left_hand_pose": "hand_reg_scale", "right_hand_pose": "hand_reg_scale",
                 "jaw_pose": "expression_reg_scale", "leye_pose": "expression_reg_scale",
                 "reye_pose": "expression_reg_scale", "expression": "expression_reg_scale"}
@@ -37,14 +41,14 @@ PRIOR_GROUPS = {"body_pose": "pose_reg_scale", "left_hand_pose": "hand_reg_scale
 def selected_landmarks(model: SMPLXModel, config: FitConfig) -> np.ndarray:
     """Indices (into the 553 stacked Holistic landmarks) that the fit uses, in order: body, hands, face."""
     table = keypoint_map(model)
-    chosen = list(range(NUM_BODY_LANDMARKS))
+    landmarks = list(range(NUM_BODY_LANDMARKS))
     if config.fit_hands:
-        chosen += list(range(PART_SLICES["left_hand"].start, PART_SLICES["right_hand"].stop))
+        landmarks += list(range(PART_SLICES["left_hand"].start, PART_SLICES["right_hand"].stop))
     if config.fit_face:
         face = PART_SLICES["face"].start
-        chosen += ([face + i for i in MEDIAPIPE_FOR_IBUG_17_67] if config.face_landmarks == "ibug"
-                   else list(range(face, PART_SLICES["face"].stop)))
-    chosen = np.array(chosen)
+        landmarks += ([face + i for i in MEDIAPIPE_FOR_IBUG_17_67] if config.face_landmarks == "ibug"
+                      else list(range(face, PART_SLICES["face"].stop)))
+    chosen = np.array(landmarks)
     missing_body = [i for i in range(NUM_BODY_LANDMARKS) if table.kind[i] == KIND_NONE]
     if missing_body:
         raise ValueError(f"model {model.name}: its MediaPipe map has no entry for body landmarks {missing_body}")
@@ -156,7 +160,7 @@ class FitProblem:
     def data(self, stage: Stage, base: np.ndarray | None = None) -> dict:
         """Per-frame data of a stage (leading F axis on every leaf)."""
         dtype, config = self.model.dtype, self.config
-        data = {"base": jnp.asarray(self.base if base is None else base, dtype)}
+        data: dict[str, Any] = {"base": jnp.asarray(self.base if base is None else base, dtype)}
         if stage.body_only:
             tri = self.triangulation
             weights = (np.where(np.isfinite(tri.points[..., 0]), tri.confidence, 0.0)
@@ -172,7 +176,7 @@ class FitProblem:
                                    "weights": jnp.asarray(weights[:, term.start:term.stop], dtype)}
         return data
 
-    def sequence_problem(self, stage: Stage, base: np.ndarray, betas: np.ndarray, frames: slice = slice(None),
+    def sequence_problem(self, stage: Stage, base: np.ndarray, betas: np.ndarray, frames: Frames = slice(None),
                          analytic: bool | None = None) -> SequenceProblem:
         """The solver's problem of a stage over a range of frames, from per-frame base values and betas."""
         data = jax.tree_util.tree_map(lambda a: a[frames], self.data(stage, base))
@@ -182,7 +186,7 @@ class FitProblem:
         return SequenceProblem(frame=self.frame_function(stage, analytic), data=data,
                                constants=self.constants(stage, betas), smoothing=smoothing)
 
-    def start(self, stage: Stage, base: np.ndarray, betas: np.ndarray, frames: slice = slice(None)
+    def start(self, stage: Stage, base: np.ndarray, betas: np.ndarray, frames: Frames = slice(None)
               ) -> SequenceVariables:
         dtype = self.model.dtype
         shared = jnp.asarray(betas, dtype) if stage.solve_shape else jnp.zeros((0,), dtype)
@@ -225,13 +229,13 @@ def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: F
     vertex_ids = np.unique(table.vertices[chosen[table.kind[chosen] == KIND_POINT]].reshape(-1))
     points_model = select_points(model, vertex_ids)
     layout = Layout.of(model)
-    zeros = BodyParams.zeros(model)
-    body_fn = LandmarkSelector.build(table, vertex_ids, np.arange(NUM_BODY_LANDMARKS))
-    betas = fit_shape_to_bones(points_model, body_fn, zeros, tri.points)
-    rest_params = BodyParams(**{**zeros.as_dict(), "betas": jnp.asarray(betas, model.dtype)})
-    rest_out = jax.jit(pose_points)(points_model, rest_params)
-    rest_body = np.asarray(body_fn(rest_out.joints, rest_out.points))
-    orient, transl, placed = place_globally(rest_body, np.asarray(rest_out.joints[0]), tri.points, tri.confidence)
+    # the zero-pose body is affine in the betas: shape from bone lengths and placement need no compiled program
+    body_table = keypoint_table(table, vertex_ids, np.arange(NUM_BODY_LANDMARKS), model.dtype)
+    rest_a, rest_d = rest_landmarks_affine(points_model, body_table)
+    betas = fit_shape_to_bones((rest_a, rest_d), tri.points)
+    pelvis = (np.asarray(points_model.joint_template[0], np.float64)
+              + np.asarray(points_model.joint_dirs[0], np.float64)[:, :len(betas)] @ betas)
+    orient, transl, placed = place_globally(rest_a + rest_d @ betas, pelvis, tri.points, tri.confidence)
     if not placed.any():
         raise ValueError(
             "keypoints: no frame has the torso (shoulders and hips) seen by two or more views with confidence above "

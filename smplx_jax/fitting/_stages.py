@@ -17,7 +17,7 @@ from smplx_jax.fitting._config import FitConfig
 from smplx_jax.fitting._posing import NUM_SMOOTHED_JOINTS, pose_frame, pose_frame_derivatives
 from smplx_jax.fitting._terms import PosePrior, Reprojection, RobustLoss, ShapePrior, Skeleton, Term
 from smplx_jax.fitting._variables import ROTATION_FIELDS, Layout
-from smplx_jax.solvers import FrameFunction, Linearisation, Rows, linearise_by_autodiff
+from smplx_jax.solvers import Diagonal, FrameFunction, Linearisation, Rows, linearise_by_autodiff
 
 BODY_FIELDS = ("global_orient", "transl", "body_pose")
 HAND_FIELDS = ("left_hand_pose", "right_hand_pose")
@@ -60,8 +60,15 @@ class Stage:
 
 
 def fit_stages(config: FitConfig, parts: dict[str, tuple[int, int]], solve_shape: bool) -> tuple[Stage, Stage]:
-    """The fit's recipe: (start, joint). ``parts``: the [start, stop) run of each fitted part ('body', 'left_hand',
-    'right_hand', 'face') among the fitted keypoints; ``solve_shape``: the joint stage solves the betas."""
+    """The fit's recipe: (start, joint).
+
+    start: global placement and body pose against the triangulated skeleton (robust, millimetres), pose prior,
+    temporal smoothing of joints and pose; the betas stay at the bone-length estimate.
+    joint: body, hands (if fitted) and face (if fitted) against the detections in every view (robust, pixels, per
+    keypoint weights), pose prior, shape prior, the same smoothing, and the shared betas.
+
+    ``parts``: the [start, stop) run of each fitted part ('body', 'left_hand', 'right_hand', 'face') among the
+    fitted keypoints; ``solve_shape``: the joint stage solves the betas."""
     smooth = tuple((name, config.smooth_pose_weight) for name in ROTATION_FIELDS)
     smooth += (("expression", config.smooth_expression_scale * config.smooth_pose_weight),)
     start = Stage(
@@ -71,7 +78,9 @@ def fit_stages(config: FitConfig, parts: dict[str, tuple[int, int]], solve_shape
                PosePrior("pose_prior")))
     pixels = RobustLoss(config.robust_loss, config.robust_scale_px)
     free = BODY_FIELDS + (HAND_FIELDS if config.fit_hands else ()) + (FACE_FIELDS if config.fit_face else ())
-    terms: list[Term] = [Reprojection(part, *parts[part], pixels) for part in PART_TERMS if part in parts]
+    # one reprojection term over every fitted keypoint: the body, hand and face weights are per keypoint in its data
+    # (FitConfig.body_weight, hand_weight, face_weight, body_keypoint_weights), and one term compiles once
+    terms: list[Term] = [Reprojection("reprojection", 0, max(stop for _, stop in parts.values()), pixels)]
     terms.append(PosePrior("pose_prior"))
     if solve_shape:
         terms.append(ShapePrior("shape_prior"))
@@ -79,10 +88,6 @@ def fit_stages(config: FitConfig, parts: dict[str, tuple[int, int]], solve_shape
                   iterations=config.iterations, smooth_joints=config.smooth_joints_weight, smooth_pose=smooth,
                   terms=tuple(terms))
     return start, joint
-
-
-PART_TERMS = ("body", "left_hand", "right_hand", "face")
-"""Reprojection terms of the joint stage, one per fitted part."""
 
 
 class StageFunction(FrameFunction):
@@ -107,7 +112,9 @@ class StageFunction(FrameFunction):
         if not self.analytic:
             return linearise_by_autodiff(self, x, s, data_f, constants)
         posed = pose_frame_derivatives(self.layout, self.free, x, s, data_f["base"], constants["frame"])
-        rows, on_x, on_s = [], [], []
+        rows: list[Rows] = []
+        on_x: list[Diagonal] = []
+        on_s: list[Diagonal] = []
         for term in self.terms:
             lin = term.linearise(posed, data_f.get(term.name), constants.get(term.name), constants["frame"])
             if lin is None:

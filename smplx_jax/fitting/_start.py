@@ -5,16 +5,14 @@ Everything here works on the MediaPipe body layout (33 landmarks) and is cheap n
 
 from __future__ import annotations
 
-import functools
 import warnings
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from smplx_jax.cameras import Cameras, project_jit, triangulate, triangulate_leave_one_out
-from smplx_jax.model import BodyParams, PointModel, matrix_to_axis_angle, pose_points
+from smplx_jax.fitting._posing import KeypointTable
+from smplx_jax.model import PointModel, matrix_to_axis_angle
 
 BODY_SWAP = np.array([0, 4, 5, 6, 1, 2, 3, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17, 20, 19, 22, 21, 24, 23,
                       26, 25, 28, 27, 30, 29, 32, 31])
@@ -200,51 +198,78 @@ def repair_swaps(parts: dict[str, np.ndarray], swapped: np.ndarray) -> dict[str,
     return {**parts, "body": body, "left_hand": left, "right_hand": right}
 
 
-def body_landmarks_rest(points_model: PointModel, body_fn, betas: jax.Array, template: BodyParams) -> jax.Array:
-    """Model body landmarks (33, 3) in the rest pose for these betas."""
-    params = BodyParams(**{**template.as_dict(), "betas": betas})
-    out = pose_points(points_model, params)
-    return body_fn(out.joints, out.points)
+def rest_landmarks_affine(points_model: PointModel, table: KeypointTable) -> tuple[np.ndarray, np.ndarray]:
+    """The fitted keypoints in the zero pose as an affine function of the betas: (A (K, 3), D (K, 3, B)) with
+    keypoints(betas) = A + D betas, in float64 NumPy (no compile).
+
+    In the zero full pose every joint transform is the identity, so joints are the shaped rest joints and vertices
+    the shaped template (pose correctives vanish): both linear in the betas. The fit's zero parameters keep the
+    hands at their mean pose, which moves only finger points; none of those enter the bone lengths or the torso.
+    """
+    num_betas = points_model.num_betas
+
+    def coefficient_rows(template, dirs):
+        template, dirs = np.asarray(template, np.float64), np.asarray(dirs, np.float64)[..., :num_betas]
+        return template, dirs
+
+    joints_a, joints_d = coefficient_rows(points_model.joint_template, points_model.joint_dirs)
+    verts_a, verts_d = coefficient_rows(points_model.v_template, points_model.dirs)
+    rows, bary = np.asarray(points_model.lmk_rows), np.asarray(points_model.lmk_bary_coords, np.float64)
+    extra = np.asarray(points_model.extra_rows)
+    all_a = np.concatenate([joints_a, verts_a[extra], np.einsum("lic,li->lc", verts_a[rows], bary)])
+    all_d = np.concatenate([joints_d, verts_d[extra], np.einsum("lick,li->lck", verts_d[rows], bary)])
+    point_rows = np.asarray(points_model.point_rows)
+    points_a, points_d = verts_a[point_rows], verts_d[point_rows]
+    joint_index, is_joint = np.asarray(table.joint_index), np.asarray(table.is_joint)
+    corners, weights = np.asarray(table.point_rows), np.asarray(table.point_weights, np.float64)
+    if len(point_rows):
+        from_points_a = np.einsum("kic,ki->kc", points_a[corners], weights)
+        from_points_d = np.einsum("kicb,ki->kcb", points_d[corners], weights)
+    else:
+        from_points_a = np.zeros((len(joint_index), 3))
+        from_points_d = np.zeros((len(joint_index), 3, num_betas))
+    a = np.where(is_joint[:, None], all_a[joint_index], from_points_a)
+    d = np.where(is_joint[:, None, None], all_d[joint_index], from_points_d)
+    return a, d
 
 
-def fit_shape_to_bones(points_model: PointModel, body_fn, template: BodyParams, points: np.ndarray,
-                       *, reg: float = 1e-4) -> np.ndarray:
-    """Betas whose rest-pose bone lengths match the median triangulated ones (optimistix Levenberg-Marquardt).
+BONE_ITERATIONS = 30
+"""Gauss-Newton iterations of the bone-length fit (10 unknowns; converged long before)."""
+
+
+def fit_shape_to_bones(rest: tuple[np.ndarray, np.ndarray], points: np.ndarray, *, reg: float = 1e-4) -> np.ndarray:
+    """Betas whose rest-pose bone lengths match the median triangulated ones (Gauss-Newton in NumPy).
 
     Args:
-        points_model: keypoints-only model.
-        body_fn: (joints, points) -> (33, 3) body landmarks.
-        template: zero parameters (no batch) of the model.
+        rest: (A (33, 3), D (33, 3, B)) the body landmarks in the zero pose, affine in the betas
+            (:func:`rest_landmarks_affine`).
         points: (F, 33, 3) triangulated body landmarks, NaN where missing.
         reg: weight of |betas|^2 (metres^2 per unit^2).
     Returns:
         (B,) betas.
     """
+    a, d = rest
+    num_betas = d.shape[-1]
     lengths = np.linalg.norm(points[:, BONES[:, 0]] - points[:, BONES[:, 1]], axis=-1)
     target = quiet_nanmedian(lengths, axis=0)
     known = np.isfinite(target)
-    num_betas = template.betas.shape[-1]
     if not known.any() or num_betas == 0:
         return np.zeros(num_betas)
-    # float64 when enabled: optimistix promotes its damping to float64 then, and float32 inputs would not match
-    dtype = jnp.float64 if jax.config.jax_enable_x64 else template.betas.dtype
-    template = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), template)
-    target = jnp.asarray(np.where(known, target, 0.0), dtype)
-    mask = jnp.asarray(known, dtype)
-    betas = _solve_bone_lengths(points_model, body_fn, template, target, mask, jnp.asarray(reg, dtype))
-    return np.asarray(betas)
-
-
-@functools.partial(jax.jit, static_argnames=("body_fn",))
-def _solve_bone_lengths(points_model, body_fn, template, target, mask, reg):
-    def residuals(betas, _):
-        rest = body_landmarks_rest(points_model, body_fn, betas, template)
-        model_lengths = jnp.linalg.norm(rest[BONES[:, 0]] - rest[BONES[:, 1]], axis=-1)
-        return jnp.concatenate([mask * (model_lengths - target), jnp.sqrt(reg) * betas])
-
-    solver = optx.LevenbergMarquardt(rtol=1e-6, atol=1e-8)
-    solution = optx.least_squares(residuals, solver, jnp.zeros_like(template.betas), max_steps=50, throw=False)
-    return solution.value
+    target, mask = np.where(known, target, 0.0), known.astype(np.float64)
+    bone_a = a[BONES[:, 0]] - a[BONES[:, 1]]  # (N, 3)
+    bone_d = d[BONES[:, 0]] - d[BONES[:, 1]]  # (N, 3, B)
+    betas = np.zeros(num_betas)
+    for _ in range(BONE_ITERATIONS):
+        vector = bone_a + bone_d @ betas
+        length = np.maximum(np.linalg.norm(vector, axis=-1), 1e-9)
+        residual = mask * (length - target)
+        jacobian = mask[:, None] * np.einsum("nc,ncb->nb", vector / length[:, None], bone_d)
+        hessian = jacobian.T @ jacobian + reg * np.eye(num_betas)
+        step = np.linalg.solve(hessian, -(jacobian.T @ residual + reg * betas))
+        betas = betas + step
+        if np.max(np.abs(step)) < 1e-10:
+            break
+    return betas
 
 
 def procrustes(source: np.ndarray, target: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -291,8 +316,8 @@ def place_globally(rest_body: np.ndarray, pelvis: np.ndarray, points: np.ndarray
     if placed.any() and not placed.all():
         frames = np.arange(num_frames)
         nearest = np.array([frames[placed][np.argmin(np.abs(frames[placed] - f))] for f in frames])
-        for f in np.flatnonzero(~placed):
-            orient[f] = orient[nearest[f]]
+        for missing in np.flatnonzero(~placed):
+            orient[missing] = orient[nearest[missing]]
         for axis in range(3):
             transl[:, axis] = np.interp(frames, frames[placed], transl[placed, axis])
     return orient, transl, placed

@@ -13,7 +13,7 @@ usual.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import equinox as eqx
 import jax
@@ -31,6 +31,8 @@ class _DescentState(eqx.Module):
     """Accepted points queried so far."""
     final: Bool[Array, ""]
     """The last query came in optimistix's last step: no trial point is needed."""
+    first_cost: Float[Array, ""]
+    """0.5 |r|^2 at the first point queried (the start), for the solver's statistics."""
 
 
 def linearised_normal_equations(problem: SequenceProblem, y: SequenceVariables) -> NormalEquations:
@@ -53,18 +55,18 @@ class SequenceDescent(optx.AbstractDescent[SequenceVariables, Any, _DescentState
         del f_info_struct
         shapes = eqx.filter_eval_shape(linearised_normal_equations, self.problem, y)
         zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
-        return _DescentState(zeros, jnp.array(0), jnp.array(False))
+        return _DescentState(zeros, jnp.array(0), jnp.array(False), jnp.array(0.0, y.frames.dtype))
 
     def query(self, y: SequenceVariables, f_info, state: _DescentState) -> _DescentState:
-        del f_info
         queries = state.queries + 1
         final = jnp.array(False) if self.budget is None else queries >= self.budget
         normal = jax.lax.cond(final, lambda: state.normal, lambda: linearised_normal_equations(self.problem, y))
-        return _DescentState(normal, queries, final)
+        first_cost = jnp.where(state.queries == 0, f_info.as_min(), state.first_cost)
+        return _DescentState(normal, queries, final, first_cost)
 
     def step(self, step_size: Float[Array, ""], state: _DescentState) -> tuple[SequenceVariables, optx.RESULTS]:
         damping = self.damping_scale / jnp.maximum(step_size, 1e-30)
         dx, ds = jax.lax.cond(state.final,
                               lambda: (jnp.zeros_like(state.normal.gradient_x), jnp.zeros_like(state.normal.gradient_s)),
                               lambda: damped_step(state.normal, damping, self.cg_iterations))
-        return SequenceVariables(dx, ds), optx.RESULTS.successful
+        return SequenceVariables(dx, ds), cast(optx.RESULTS, optx.RESULTS.successful)  # an Enumeration item

@@ -41,5 +41,6 @@ class Linearisation(eqx.Module):
     """Elementwise rows on x_f (length P each)."""
     on_s: tuple[Diagonal, ...]
     """Elementwise rows on s (length S each)."""
-    features: Rows
-    """g_f (G,) and its Jacobians (the ``residual`` field holds g_f itself)."""
+    features: Rows | None
+    """g_f (G,) and its Jacobians (the ``residual`` field holds g_f itself); None in one term's part of a frame's
+    linearisation, which the frame function completes."""

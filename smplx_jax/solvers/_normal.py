@@ -70,6 +70,9 @@ def _gram_diagonal(num_frames: int, dtype) -> Float[Array, "F"]:
 
 def normal_equations(lin: Linearisation, frames: Float[Array, "F P"], smoothing: Smoothing) -> NormalEquations:
     """Assemble the structured H and gradient from every frame's linearisation (leading F) at ``frames``."""
+    if lin.features is None:
+        raise ValueError("normal_equations: the linearisation has no features; a frame function's linearise must "
+                         "give them (Linearisation.features)")
     num_frames, num_x = frames.shape
     num_s = lin.features.wrt_s.shape[-1]
     dtype = frames.dtype

@@ -114,5 +114,9 @@ def sequence_residuals(y: SequenceVariables, problem: SequenceProblem) -> dict[s
 
 def sequence_cost(y: SequenceVariables, problem: SequenceProblem) -> Float[Array, ""]:
     """C at y: 0.5 times the sum of squares of :func:`sequence_residuals`."""
-    leaves = jax.tree_util.tree_leaves(sequence_residuals(y, problem))
-    return 0.5 * sum(jnp.sum(leaf**2) for leaf in leaves)
+    return 0.5 * sum_squares(sequence_residuals(y, problem))
+
+
+def sum_squares(tree: PyTree[Array]) -> Float[Array, ""]:
+    """Sum of the squares of every leaf."""
+    return jnp.sum(jnp.stack([jnp.sum(leaf**2) for leaf in jax.tree_util.tree_leaves(tree)]))

@@ -17,6 +17,8 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Bool, Float
 
+from smplx_jax.solvers._problem import sum_squares
+
 MIN_STEP_SIZE = 1e-9
 MAX_STEP_SIZE = 1e9
 
@@ -26,14 +28,10 @@ class _NielsenState(eqx.Module):
     nu: Float[Array, ""]
 
 
-def predicted_reduction(y_diff, f_info: optx.FunctionInfo.ResidualJac) -> Float[Array, ""]:
+def predicted_reduction(y_diff, f_info: Any) -> Float[Array, ""]:
     """0.5 |J d + r|^2 - 0.5 |r|^2 of a step d: the change of the Gauss-Newton model (negative for a descent)."""
     moved = jax.tree_util.tree_map(jnp.add, f_info.jac.mv(y_diff), f_info.residual)
-    return 0.5 * (_sum_squares(moved) - _sum_squares(f_info.residual))
-
-
-def _sum_squares(tree) -> Float[Array, ""]:
-    return sum(jnp.sum(leaf**2) for leaf in jax.tree_util.tree_leaves(tree))
+    return 0.5 * (sum_squares(moved) - sum_squares(f_info.residual))
 
 
 class NielsenSearch(optx.AbstractSearch[Any, Any, Any, _NielsenState]):

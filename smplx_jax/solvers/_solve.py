@@ -18,7 +18,7 @@ import optimistix as optx
 from jaxtyping import Array, Float, Int
 
 from smplx_jax.solvers._descent import SequenceDescent
-from smplx_jax.solvers._problem import SequenceProblem, SequenceVariables, sequence_cost, sequence_residuals
+from smplx_jax.solvers._problem import SequenceProblem, SequenceVariables, sequence_residuals, sum_squares
 from smplx_jax.solvers._search import NielsenSearch
 
 
@@ -88,10 +88,10 @@ def solve_sequence(problem: SequenceProblem, y0: SequenceVariables, settings: So
         descent=SequenceDescent(problem, cg_iterations=settings.cg_iterations,
                                 damping_scale=settings.initial_damping, budget=settings.iterations + 1),
         search=NielsenSearch(), verbose=_quiet)
-    solution = optx.least_squares(sequence_residuals, solver, y0, args=problem, max_steps=settings.iterations + 1,
+    solution: optx.Solution = optx.least_squares(sequence_residuals, solver, y0, args=problem, max_steps=settings.iterations + 1,
                                   throw=False)
     state = solution.state
-    final = 0.5 * sum(jnp.sum(leaf**2) for leaf in jax.tree_util.tree_leaves(state.f_info.residual))
-    stats = SolveStats(initial_cost=sequence_cost(y0, problem), cost=final, steps=state.num_steps,
+    final = 0.5 * sum_squares(state.f_info.residual)
+    stats = SolveStats(initial_cost=state.descent_state.first_cost, cost=final, steps=state.num_steps,
                        accepted=state.num_accepted_steps, result=solution.result)
     return solution.value, stats
