@@ -43,7 +43,7 @@ import numpy as np
 import _common  # noqa: E402  (benchmarks/ is on sys.path: the scripts run from it)
 from smplx_jax.evaluation import mpjpe
 from smplx_jax.fitting import posed_keypoints
-from smplx_jax.fitting._fit import run_stage, settings
+from smplx_jax.fitting import run_stage, solve_settings
 from smplx_jax.solvers import SequenceProblem, SequenceVariables, solve_sequence
 
 NUM_BODY_JOINTS_EVALUATED = 55
@@ -323,7 +323,7 @@ def fixed_shape_stage(problem):
     """The joint stage with the betas held fixed: no shared variables and no shape prior (its rows are constant when
     the betas are), as ``run_stage`` itself does after solving the shape of a long sequence on a sample."""
     stage = joint_stage(problem)
-    return dataclasses.replace(stage, solve_shape=False, terms=tuple(t for t in stage.terms if t.name != "shape_prior"))
+    return stage.with_fixed_shape()
 
 
 @functools.partial(jax.jit, static_argnames=("settings_",))
@@ -339,7 +339,7 @@ def _independent(sequence: SequenceProblem, x0, *, settings_):
 
 def independent_lm(problem, frames: np.ndarray, base: np.ndarray) -> dict[str, Any]:
     """:func:`smplx_jax.solvers.solve_sequence` on one frame at a time (vmapped; no temporal term, betas fixed),
-    with the joint stage's settings (``fitting._fit.settings``): its step budget and tolerances, analytic
+    with the joint stage's settings (``fitting.solve_settings``): its step budget and tolerances, analytic
     Jacobians, Marquardt damping and Nielsen's rule, the exact per-frame Cholesky step.
 
     Minimises the joint stage's frame function without the shape prior (:func:`fixed_shape_stage`), whose rows are
@@ -349,7 +349,7 @@ def independent_lm(problem, frames: np.ndarray, base: np.ndarray) -> dict[str, A
     dtype = problem.model.dtype
     sequence = problem.sequence_problem(stage, base, problem.betas, np.asarray(frames))
     x0 = problem.start(stage, base, problem.betas, np.asarray(frames)).frames
-    solve = settings(problem.config, stage, cg_iterations=1)
+    solve = solve_settings(problem.config, stage, cg_iterations=1)
     timing = _common.time_call(lambda: _independent(sequence, jnp.asarray(x0, dtype), settings_=solve), repeats=1)
     first, steady, (x, steps) = timing["first_s"], timing["median_s"], timing["result"]
     goal = objective(problem, base, problem.betas, frames)

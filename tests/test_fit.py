@@ -26,7 +26,7 @@ import smplx_jax
 from smplx_jax.fitting._start import repair_swaps
 from smplx_jax.evaluation import acceleration_error, evaluate, mpjpe, synthetic_sequence
 from smplx_jax.landmarks import KIND_JOINT, keypoint_map
-from smplx_jax.fitting._fit import run_stage, settings
+from smplx_jax.fitting import run_stage, solve_settings
 from smplx_jax.solvers import sequence_cost, sequence_residuals, solve_sequence
 
 # The quality bars.
@@ -297,7 +297,7 @@ def test_sequence_solver_reaches_the_direct_joint_optimum(model, body_sequence):
     base, betas, _ = run_stage(problem, start, problem.base.copy(), problem.betas)  # the staged start, as fit() does
     sequence_problem = problem.sequence_problem(joint, base, betas)
     y0 = problem.start(joint, base, betas)
-    y_ours, stats = solve_sequence(sequence_problem, y0, settings(config, joint))
+    y_ours, stats = solve_sequence(sequence_problem, y0, solve_settings(config, joint))
     ours = float(sequence_cost(y_ours, sequence_problem))
     start_cost = float(sequence_cost(y0, sequence_problem))
     solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10, linear_solver=lx.Normal(lx.Cholesky()))

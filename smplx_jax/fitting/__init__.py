@@ -7,7 +7,8 @@ Imports the model, cameras, landmarks and solvers floors. A new term is a :class
 
 from smplx_jax.fitting._cache import CACHE_ENV, enable_compilation_cache
 from smplx_jax.fitting._config import DEFAULT_BODY_WEIGHTS, FitConfig
-from smplx_jax.fitting._fit import FitResult, FitStats, StageStats, fit, posed_keypoints, reprojection_error
+from smplx_jax.fitting._fit import (FitResult, FitStats, StageStats, fit, posed_keypoints, reprojection_error, run_stage,
+                                    solve_settings)
 from smplx_jax.fitting._posing import FrameConstants, KeypointTable, PosedDerivatives, PosedFrame
 from smplx_jax.fitting._problem import FitProblem, prepare
 from smplx_jax.fitting._stages import Stage, StageFunction, fit_stages
@@ -43,4 +44,6 @@ __all__ = [
     "posed_keypoints",
     "prepare",
     "reprojection_error",
+    "run_stage",
+    "solve_settings",
 ]

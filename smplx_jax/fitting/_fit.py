@@ -112,7 +112,8 @@ def blend_windows(results: list[tuple[int, int, np.ndarray]], num_frames: int) -
     return total / weight[:, None]
 
 
-def settings(config: FitConfig, stage: Stage, cg_iterations: int | None = None) -> SolveSettings:
+def solve_settings(config: FitConfig, stage: Stage, cg_iterations: int | None = None) -> SolveSettings:
+    """The solver settings of a stage: its step budget, the config's CG iterations (or these), tolerances, damping."""
     return SolveSettings(iterations=stage.iterations, cg_iterations=config.cg_iterations if cg_iterations is None
                          else cg_iterations, rtol=config.solver_rtol, atol=config.solver_atol,
                          initial_damping=config.initial_damping)
@@ -131,15 +132,14 @@ def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.nda
         sample = np.linspace(0, num_frames - 1, min(config.window, SHAPE_SAMPLE_FRAMES)).round().astype(int)
         sampled = problem.sequence_problem(stage, base, betas, sample)
         sampled = eqx.tree_at(lambda p: p.smoothing, sampled, jax.tree_util.tree_map(jnp.zeros_like, sampled.smoothing))
-        y, _ = solve_sequence(sampled, problem.start(stage, base, betas, sample), settings(config, stage, 1))
+        y, _ = solve_sequence(sampled, problem.start(stage, base, betas, sample), solve_settings(config, stage, 1))
         betas = np.asarray(y.shared)
-        stage = dataclasses.replace(stage, solve_shape=False, terms=tuple(t for t in stage.terms
-                                                                           if t.name != "shape_prior"))
+        stage = stage.with_fixed_shape()
     results, stats = [], []
     for start, stop in spans:
         frames = slice(start, stop)
         y, st = solve_sequence(problem.sequence_problem(stage, base, betas, frames),
-                               problem.start(stage, base, betas, frames), settings(config, stage))
+                               problem.start(stage, base, betas, frames), solve_settings(config, stage))
         results.append((start, stop, np.asarray(y.frames)))
         stats.append(st)
         if stage.solve_shape:

@@ -178,7 +178,11 @@ class FitProblem:
 
     def sequence_problem(self, stage: Stage, base: np.ndarray, betas: np.ndarray, frames: Frames = slice(None),
                          analytic: bool | None = None) -> SequenceProblem:
-        """The solver's problem of a stage over a range of frames, from per-frame base values and betas."""
+        """The solver's problem of a stage over a range of frames, from per-frame base values (F, N) of the whole
+        sequence and betas."""
+        if base.shape != self.base.shape:
+            raise ValueError(f"FitProblem.sequence_problem: base has shape {base.shape}, expected {self.base.shape} "
+                             "(every frame of the sequence; pick frames with `frames`)")
         data = jax.tree_util.tree_map(lambda a: a[frames], self.data(stage, base))
         dtype = self.model.dtype
         smoothing = Smoothing(variables=jnp.asarray(stage.smoothing_weights(self.layout), dtype),

@@ -48,6 +48,11 @@ class Stage:
         if len(set(names)) != len(names):
             raise ValueError(f"stage {self.name}: term names {names} repeat; each term needs its own name")
 
+    def with_fixed_shape(self) -> "Stage":
+        """The same stage with the betas held at the value it is given (no shared variables, no shape prior)."""
+        return dataclasses.replace(self, solve_shape=False, terms=tuple(t for t in self.terms
+                                                                        if not isinstance(t, ShapePrior)))
+
     def free(self, layout: Layout) -> tuple[int, ...]:
         return layout.indices(self.free_fields)
 
