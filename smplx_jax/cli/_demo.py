@@ -7,6 +7,10 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 HELP = ("Synthetic multi-view sequence from the bundled model -> fit -> MPJPE, reprojection error, overlay video; "
         "or --real DIR: detect, fit three views, report the error in the fourth.")
@@ -67,8 +71,8 @@ def view_boxes(cameras, joints, frames) -> list[tuple[float, float, float, float
     from smplx_jax import project
 
     points = np.asarray(joints)[np.asarray(list(frames))][:, :55]
-    pixels, _ = project(cameras, jnp.asarray(points, cameras.K.dtype))  # (F, C, 55, 2)
-    pixels = np.asarray(pixels, np.float64)
+    projected, _ = project(cameras, jnp.asarray(points, cameras.K.dtype))  # (F, C, 55, 2)
+    pixels = np.asarray(projected, np.float64)
     boxes = []
     for view in range(len(cameras.names)):
         width, height = (float(v) for v in np.asarray(cameras.image_size[view]))
@@ -192,13 +196,14 @@ def write_overlay_video(path: Path, result, cameras, keypoints, vertices, faces,
             grid = grid[: grid.shape[0] // 2 * 2, : grid.shape[1] // 2 * 2]  # even sides for the encoder
             grid = put_label(grid, f"frame {frame}/{result.num_frames - 1}", corner="bottom-left", scale=0.45)
             if writer is None:
-                writer = cv2.VideoWriter(str(temp), cv2.VideoWriter_fourcc(*"mp4v"), result.fps / stride,
+                writer = cv2.VideoWriter(str(temp), cv2.VideoWriter.fourcc(*"mp4v"), result.fps / stride,
                                          (grid.shape[1], grid.shape[0]))
                 if not writer.isOpened():
                     raise ValueError(f"{path}: OpenCV could not open an mp4v writer")
             writer.write(grid)
             progress.update()
-        writer.release()
+        if writer is not None:
+            writer.release()
     progress.close()
     return len(frames)
 
@@ -343,8 +348,8 @@ def held_out_errors(camera, detections, points) -> "np.ndarray":
     from smplx_jax import project
 
     finite = np.isfinite(points).all(-1)
-    pixels, depth = project(camera, jnp.asarray(np.nan_to_num(points), camera.K.dtype))
-    pixels, depth = np.asarray(pixels[:, 0], np.float64), np.asarray(depth[:, 0])
+    projected, projected_depth = project(camera, jnp.asarray(np.nan_to_num(points), camera.K.dtype))
+    pixels, depth = np.asarray(projected[:, 0], np.float64), np.asarray(projected_depth[:, 0])
     error = np.linalg.norm(pixels - detections[..., :2], axis=-1)
     keep = finite & (depth > 0) & (detections[..., 2] > HELD_OUT_CONFIDENCE)
     keep[:, [k for k in range(33) if k not in HELD_OUT_LANDMARKS]] = False

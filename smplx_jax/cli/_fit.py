@@ -84,18 +84,18 @@ def fit_config(args: argparse.Namespace):
 
     from smplx_jax import FitConfig
 
-    config = FitConfig()
-    changes = {"fit_hands": not args.no_hands, "fit_face": not args.no_face}
+    default = FitConfig()
+    config = dataclasses.replace(default, fit_hands=not args.no_hands, fit_face=not args.no_face)
     if args.iterations is not None:
         if args.iterations < 1:
             raise ValueError(f"--iterations {args.iterations}: expected a positive whole number")
-        changes["iterations"] = args.iterations
+        config = dataclasses.replace(config, iterations=args.iterations)
     if args.smooth is not None:
         if not args.smooth >= 0:
             raise ValueError(f"--smooth {args.smooth}: expected a multiple >= 0 of the default smoothness")
-        changes["smooth_joints_weight"] = config.smooth_joints_weight * args.smooth
-        changes["smooth_pose_weight"] = config.smooth_pose_weight * args.smooth
-    return dataclasses.replace(config, **changes)
+        config = dataclasses.replace(config, smooth_joints_weight=default.smooth_joints_weight * args.smooth,
+                                     smooth_pose_weight=default.smooth_pose_weight * args.smooth)
+    return config
 
 
 def fit_cameras(cameras, keypoints, *, by_order: bool, command: str):

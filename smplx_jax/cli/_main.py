@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from types import ModuleType
 
 COMMANDS = ("demo", "detect", "fit", "run", "eval", "render", "forward")
 
 
-def _build_parser(available: dict[str, object]) -> argparse.ArgumentParser:
+def _build_parser(available: dict[str, ModuleType]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="smplx-jax", description="Multi-view video to SMPL-X bodies.")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module in available.items():
@@ -18,8 +19,8 @@ def _build_parser(available: dict[str, object]) -> argparse.ArgumentParser:
     return parser
 
 
-def _available_commands() -> dict[str, object]:
-    available = {}
+def _available_commands() -> dict[str, ModuleType]:
+    available: dict[str, ModuleType] = {}
     for name in COMMANDS:
         try:
             available[name] = importlib.import_module(f"smplx_jax.cli._{name}")

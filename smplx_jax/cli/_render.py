@@ -208,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
                     continue
                 if writer is None:
                     height, width = picture.shape[:2]
-                    writer = cv2.VideoWriter(str(temp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+                    writer = cv2.VideoWriter(str(temp), cv2.VideoWriter.fourcc(*"mp4v"), fps, (width, height))
                     if not writer.isOpened():
                         raise ValueError(f"--out {args.out}: OpenCV could not open an mp4v writer")
                 writer.write(picture)

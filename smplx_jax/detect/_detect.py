@@ -9,6 +9,7 @@ resume folder is then removed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import multiprocessing
 import os
 import queue as queue_module
@@ -17,6 +18,7 @@ import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +26,11 @@ from smplx_jax.landmarks import PART_NAMES, PART_SIZES
 
 from . import _resume, _video
 from ._subject import Landmarks, SubjectTracker
+
+if TYPE_CHECKING:
+    from multiprocessing.context import SpawnProcess
+
+    from smplx_jax.landmarks import Keypoints
 
 CHUNK_FRAMES = 25
 """Frames per resume chunk: an interrupted run loses at most this many frames per view."""
@@ -45,7 +52,7 @@ class DetectSettings:
 class DetectSummary:
     """What a detection run did."""
 
-    keypoints: object
+    keypoints: Keypoints
     """The `smplx_jax.landmarks.Keypoints` written."""
     frames_detected: int
     """Images detected in this run (not taken from resume files)."""
@@ -94,11 +101,11 @@ def _detect_view(job: _ViewJob) -> int:
     if first >= job.stop:
         return 0
     tracker = SubjectTracker() if state is None else SubjectTracker.from_state(state)
-    options = dict(model_complexity=job.settings.model_complexity,
-                   min_detection_confidence=job.settings.min_detection_confidence,
-                   min_tracking_confidence=job.settings.min_tracking_confidence)
-    tracking = HolisticDetector(tracking=True, **options)
-    single = HolisticDetector(tracking=False, **options)
+    detector = functools.partial(HolisticDetector, model_complexity=job.settings.model_complexity,
+                                 min_detection_confidence=job.settings.min_detection_confidence,
+                                 min_tracking_confidence=job.settings.min_tracking_confidence)
+    tracking = detector(tracking=True)
+    single = detector(tracking=False)
     try:
         chunk_first, chunk = first, _empty_chunk(min(job.chunk_frames, job.stop - first))
         for index, frame in enumerate(_video.read_frames(job.video, first, job.stop), start=first):
@@ -248,7 +255,9 @@ def _run_jobs(jobs: list[_ViewJob], workers: int | None, progress, log_path: Pat
     workers = min(len(jobs), os.cpu_count() or 1) if workers is None else workers
     context = multiprocessing.get_context("spawn")  # no fork: the parent may hold JAX threads
     messages = context.Queue()
-    waiting, running, detected = list(enumerate(jobs)), {}, 0
+    waiting = list(enumerate(jobs))
+    running: dict[int, SpawnProcess] = {}  # job index -> its worker
+    detected = 0
     try:
         while waiting or running:
             while waiting and len(running) < workers:

@@ -87,7 +87,7 @@ def save_chunk(folder: Path, first: int, arrays: dict[str, np.ndarray], track: n
     path = _chunk_path(folder, first)
     temporary = path.with_name(path.name + ".tmp")
     with open(temporary, "wb") as file:
-        np.savez(file, track=track, **{part: arrays[part].astype(np.float32) for part in PART_NAMES})
+        np.savez(file, allow_pickle=True, track=track, **{part: arrays[part].astype(np.float32) for part in PART_NAMES})
     os.replace(temporary, path)
 
 

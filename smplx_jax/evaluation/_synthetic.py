@@ -305,7 +305,7 @@ def synthetic_sequence(
     pixels, depth = _project_np(cameras, np.where(finite[..., None], landmarks, 0.0))  # (C, F, 553, 2), (C, F, 553)
     size = np.asarray(cameras.image_size, np.float64)[:, None, None, :]
     inside = ((pixels >= 0) & (pixels <= size - 1)).all(-1)
-    visible = finite[None] & (depth > MIN_DEPTH_M) & inside  # (C, F, 553)
+    visible: np.ndarray = finite[None] & (depth > MIN_DEPTH_M) & inside  # (C, F, 553)
     visible[..., PART_SLICES["face"]] &= _faces_camera(cameras, joints, facing)[..., None]
 
     shape = (num_views, num_frames)
@@ -403,5 +403,5 @@ def save_ground_truth(path: str | Path, sequence: SyntheticSequence, *, model: S
         arrays["vertices"] = np.concatenate(chunks).astype(np.float32)
     with atomic_write(path) as temp:
         with open(temp, "wb") as handle:
-            np.savez(handle, **arrays)
+            np.savez(handle, allow_pickle=True, **arrays)
     return path

@@ -127,8 +127,8 @@ def _hand_pose(model: SMPLXModel, t: np.ndarray, rng: np.random.Generator) -> tu
     fist[12:15] = np.asarray(THUMB_CURL)[:, None] * thumb_axis
     low, high = HAND_CLOSURE_RANGE
     hands = []
-    for side, mean in enumerate((model.hand_mean_left, model.hand_mean_right)):
-        mean = np.asarray(mean, np.float64).reshape(tables.NUM_HAND_JOINTS, 3)
+    for side, model_mean in enumerate((model.hand_mean_left, model.hand_mean_right)):
+        mean = np.asarray(model_mean, np.float64).reshape(tables.NUM_HAND_JOINTS, 3)
         target = fist * (MIRROR if side else 1.0)
         base = 2 * np.pi * rng.uniform(0.3, 0.6) * t + rng.uniform(0, 2 * np.pi)
         finger_lag = np.array([0.0, 0.3, 0.9, 0.6, -0.4])  # index, middle, pinky, ring, thumb

@@ -32,10 +32,15 @@ def _natural_key(name: str):
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
 
 
-def _attributes(path, camera: str, element, tag: str, keys: tuple[str, ...]) -> dict[str, float]:
+def _child(path, camera: str, element: ElementTree.Element, tag: str) -> ElementTree.Element:
     child = element.find(tag)
     if child is None:
         raise ValueError(f"{path}: camera {camera!r}: missing element <{tag}>; expected a Qualisys .qca.txt camera")
+    return child
+
+
+def _attributes(path, camera: str, element: ElementTree.Element, tag: str, keys: tuple[str, ...]) -> dict[str, float]:
+    child = _child(path, camera, element, tag)
     values = {}
     for key in keys:
         text = child.get(key)
@@ -63,7 +68,7 @@ def read_qualisys(path, text: str) -> Cameras:
         intr = _attributes(path, name, element, "intrinsic",
                            ("focalLengthU", "focalLengthV", "centerPointU", "centerPointV", "radialDistortion1",
                             "radialDistortion2", "tangentalDistortion1", "tangentalDistortion2"))
-        k3 = float(element.find("intrinsic").get("radialDistortion3", 0.0))
+        k3 = float(_child(path, name, element, "intrinsic").get("radialDistortion3", 0.0))
         pose = _attributes(path, name, element, "transform",
                            ("x", "y", "z") + tuple(f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)))
         M = np.array([[pose[f"r{i}{j}"] for j in (1, 2, 3)] for i in (1, 2, 3)])

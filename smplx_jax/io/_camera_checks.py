@@ -91,7 +91,10 @@ def build_cameras(source: str, entries: list[dict]) -> Cameras:
         dists.append(distortion_5(source, name, "dist", entry["dist"]))
         Rs.append(check_rotation(source, name, "R", as_array(source, name, "R", entry["R"], (3, 3))))
         ts.append(as_array(source, name, "t", entry["t"], (3,)))
-    return Cameras(names, np.stack(sizes), np.stack(Ks), np.stack(dists), np.stack(Rs), np.stack(ts))
+    image_size, K, dist, R, t = np.stack(sizes), np.stack(Ks), np.stack(dists), np.stack(Rs), np.stack(ts)
+    # The ignore: each Cameras field's converter (jnp.asarray) takes these numpy arrays, but mypy does not model
+    # dataclass_transform converters and asks for the converted type, Array (python/mypy#17547).
+    return Cameras(names, image_size, K, dist, R, t)  # type: ignore[arg-type]
 
 
 def rodrigues_to_matrix(source: str, camera: str, field: str, value) -> np.ndarray:

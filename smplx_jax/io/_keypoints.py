@@ -9,6 +9,7 @@ Left and right are the subject's own.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,7 +24,8 @@ def save_keypoints(keypoints: Keypoints, path) -> None:
     """Write `keypoints` as `.npz` (atomically)."""
     with atomic_write(path) as temp:
         with open(temp, "wb") as handle:
-            np.savez_compressed(handle, camera_names=np.array(keypoints.camera_names, dtype=str),
+            np.savez_compressed(handle, allow_pickle=True,
+                                camera_names=np.array(keypoints.camera_names, dtype=str),
                                 fps=np.float64(keypoints.fps), image_size=keypoints.image_size,
                                 **keypoints.parts())
 
@@ -37,7 +39,8 @@ def load_keypoints(path) -> Keypoints:
     missing = [key for key in FILE_KEYS if key not in data]
     if missing:
         raise ValueError(f"{path}: missing keys {missing}; found {sorted(data)}, expected {list(FILE_KEYS)}")
-    fields = {key: data[key] for key in FILE_KEYS}
+    # The file's arrays as they are (camera_names and fps too): the Keypoints constructor validates and converts each.
+    fields: dict[str, Any] = {key: data[key] for key in FILE_KEYS}
     try:
         return Keypoints(**fields)
     except ValueError as error:

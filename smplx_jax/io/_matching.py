@@ -22,7 +22,7 @@ def match_cameras(cameras: Cameras, keypoints: Keypoints, *, by_order: bool = Fa
         if cameras.num_cameras != len(wanted):
             raise ValueError(f"by_order: the calibration has {cameras.num_cameras} cameras {list(cameras.names)}, "
                              f"the keypoints {len(wanted)} {wanted}; expected the same number")
-        return Cameras(wanted, cameras.image_size, cameras.K, cameras.dist, cameras.R, cameras.t)
+        return Cameras(tuple(wanted), cameras.image_size, cameras.K, cameras.dist, cameras.R, cameras.t)
     missing = [name for name in wanted if name not in cameras.names]
     if missing:
         raise ValueError(f"keypoint cameras {missing} are not in the calibration, which has {list(cameras.names)}; "

@@ -74,7 +74,7 @@ def save_fit(path, *, params: dict, joints, reprojection_error_px, camera_names,
     extra = {f"{EXTRA_PREFIX}{key}": np.asarray(value) for key, value in (extra or {}).items()}
     with atomic_write(path) as temp:
         with open(temp, "wb") as handle:
-            np.savez_compressed(handle, **arrays, joints=joints, reprojection_error_px=error,
+            np.savez_compressed(handle, allow_pickle=True, **arrays, joints=joints, reprojection_error_px=error,
                                 camera_names=np.array(names, dtype=str), fps=np.float64(fps),
                                 model_name=np.array(str(model_name)), model_sha256=np.array(str(model_sha256)),
                                 format=np.array(FIT_FORMAT), **extra)

@@ -85,7 +85,8 @@ class Keypoints:
     def select_frames(self, start: int, stop: int | None = None) -> Keypoints:
         """Frames `start:stop` (Python slice semantics)."""
         window = slice(start, stop)
-        return dataclasses.replace(self, **{part: array[:, window] for part, array in self.parts().items()})
+        return dataclasses.replace(self, body=self.body[:, window], left_hand=self.left_hand[:, window],
+                                   right_hand=self.right_hand[:, window], face=self.face[:, window])
 
     def select_cameras(self, names) -> Keypoints:
         """The cameras called `names`, in that order; ValueError naming any name this file lacks."""
@@ -95,4 +96,5 @@ class Keypoints:
             raise ValueError(f"cameras {missing} not found in the keypoints; they have {list(self.camera_names)}")
         index = [self.camera_names.index(n) for n in names]
         return dataclasses.replace(self, camera_names=tuple(names), image_size=self.image_size[index],
-                                   **{part: array[index] for part, array in self.parts().items()})
+                                   body=self.body[index], left_hand=self.left_hand[index],
+                                   right_hand=self.right_hand[index], face=self.face[index])

@@ -128,11 +128,12 @@ class LandmarkSelector:
         rows = np.searchsorted(point_ids, table.vertices[landmarks]).clip(0, max(len(point_ids) - 1, 0))
         is_point = table.kind[landmarks] == KIND_POINT
         rows = np.where(is_point[:, None], rows, 0)
+        weights = np.where(is_point[:, None], table.weights[landmarks], 0.0)
         return cls(
             is_joint=tuple(bool(k == KIND_JOINT) for k in table.kind[landmarks]),
             joint=tuple(int(j) for j in table.joint[landmarks]),
-            rows=tuple(tuple(int(r) for r in row) for row in rows),
-            weights=tuple(tuple(float(w) for w in row) for row in np.where(is_point[:, None], table.weights[landmarks], 0.0)),
+            rows=tuple((int(a), int(b), int(c)) for a, b, c in rows),
+            weights=tuple((float(a), float(b), float(c)) for a, b, c in weights),
         )
 
     def __call__(self, joints: Float[Array, "*b 127 3"], points: Float[Array, "*b N 3"]) -> Float[Array, "*b K 3"]:

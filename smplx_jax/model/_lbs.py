@@ -44,7 +44,7 @@ def blend_shapes(coefficients: Float[Array, "*b K"], directions: Float[Array, "V
     return jnp.einsum("...k,vck->...vc", coefficients, directions)
 
 
-def full_pose(model: SMPLXModel, params: BodyParams) -> Float[Array, "*b 55 3"]:
+def full_pose(model: SMPLXModel | PointModel, params: BodyParams) -> Float[Array, "*b 55 3"]:
     """All 55 joint rotations (axis-angle) in SMPL-X order, hand PCA expanded and the hand mean added."""
     batch = params.global_orient.shape[:-1]
     left = jnp.einsum("...i,ij->...j", params.left_hand_pose.reshape(*batch, -1), model.hand_components_left)
@@ -97,19 +97,19 @@ def rigid_transforms(
     offsets = jnp.concatenate(
         [rest_joints[..., :1, :], rest_joints[..., 1:, :] - rest_joints[..., parent_index, :]], axis=-2
     )
-    global_r: list = [None] * num_joints
-    global_t: list = [None] * num_joints
-    global_r[0], global_t[0] = rotations[..., 0, :, :], offsets[..., 0, :]
+    # each joint's world transform, filled in level by level (a joint's parent lies on the level above)
+    joint_r: dict[int, Array] = {0: rotations[..., 0, :, :]}
+    joint_t: dict[int, Array] = {0: offsets[..., 0, :]}
     for joints, joint_parents in _levels(parents):
-        parent_r = jnp.stack([global_r[p] for p in joint_parents], axis=-3)
-        parent_t = jnp.stack([global_t[p] for p in joint_parents], axis=-2)
+        parent_r = jnp.stack([joint_r[p] for p in joint_parents], axis=-3)
+        parent_t = jnp.stack([joint_t[p] for p in joint_parents], axis=-2)
         # G_j = G_parent @ [R_j | offset_j]
         new_r = parent_r @ rotations[..., joints, :, :]
         new_t = jnp.einsum("...jab,...jb->...ja", parent_r, offsets[..., joints, :]) + parent_t
         for i, j in enumerate(joints):
-            global_r[j], global_t[j] = new_r[..., i, :, :], new_t[..., i, :]
-    global_r = jnp.stack(global_r, axis=-3)
-    global_t = jnp.stack(global_t, axis=-2)
+            joint_r[j], joint_t[j] = new_r[..., i, :, :], new_t[..., i, :]
+    global_r = jnp.stack([joint_r[j] for j in range(num_joints)], axis=-3)
+    global_t = jnp.stack([joint_t[j] for j in range(num_joints)], axis=-2)
     skin_t = global_t - jnp.einsum("...jab,...jb->...ja", global_r, rest_joints)
     return global_t, global_r, skin_t
 
@@ -223,7 +223,11 @@ def select_points(model: SMPLXModel, vertex_ids: tuple[int, ...] | np.ndarray = 
     directions = jnp.concatenate([model.shapedirs, model.exprdirs], axis=-1)
     weights = model.weights[needed]
     # (486, V*3) -> the chosen vertices' (N, 3, 486)
-    posedirs = jnp.transpose(model.posedirs.reshape(_tables.NUM_POSE_BASIS, model.num_vertices, 3)[:, needed], (1, 2, 0))
+    posedirs: Float[Array, "N 3 486"] | None = jnp.transpose(
+        model.posedirs.reshape(_tables.NUM_POSE_BASIS, model.num_vertices, 3)[:, needed], (1, 2, 0)
+    )
+    weight_joints: Int[Array, "N W"]
+    weight_values: Float[Array, "N W"]
     if isinstance(weights, jax.core.Tracer):  # traced model: keep everything dense
         weight_joints = jnp.broadcast_to(jnp.arange(weights.shape[1]), weights.shape)
         weight_values = weights

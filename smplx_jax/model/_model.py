@@ -318,7 +318,7 @@ def load_model(
         hand_mean_left=as_float(mean_l),
         hand_mean_right=as_float(mean_r),
         lmk_bary_coords=as_float(lmk_bary),
-        lmk_vertex_ids=tuple(tuple(int(v) for v in row) for row in faces[lmk_faces_idx]),
+        lmk_vertex_ids=tuple((int(a), int(b), int(c)) for a, b, c in faces[lmk_faces_idx]),
         parents=parents,
         extra_vertex_ids=tuple(int(i) for i in extra),
         use_pca=bool(use_pca),

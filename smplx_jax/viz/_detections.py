@@ -59,7 +59,7 @@ def draw_holistic(image: np.ndarray, body: np.ndarray, left_hand: np.ndarray, ri
             cv2.line(canvas, _point(body[a], scale), _point(body[b], scale), _body_colour(a, b), thickness * 2,
                      cv2.LINE_AA)
     for index in np.flatnonzero(body[:, 2] >= MIN_BODY_CONFIDENCE):
-        cv2.circle(canvas, _point(body[index], scale), thickness * 3, _side(index), -1, cv2.LINE_AA)
+        cv2.circle(canvas, _point(body[index], scale), thickness * 3, _side(int(index)), -1, cv2.LINE_AA)
     return canvas
 
 
