@@ -238,7 +238,7 @@ def run_synthetic(args: argparse.Namespace) -> int:
     import numpy as np
 
     import smplx_jax
-    from smplx_jax.cli._fit import (as_dtype, enable_compilation_cache, fit_config, parts_text, run_fit, summary,
+    from smplx_jax.cli._fit import (as_dtype, fit_config, parts_text, run_fit, summary,
                                     write_outputs)
     from smplx_jax.cli._posing import pose_sequence
     from smplx_jax.evaluation import evaluate, format_table, save_ground_truth, synthetic_sequence
@@ -247,7 +247,6 @@ def run_synthetic(args: argparse.Namespace) -> int:
     began = time.perf_counter()
     _check_options(args)
     config = fit_config(args)
-    enable_compilation_cache()
     model = smplx_jax.load_model(args.model)
     swap_frames = min(SWAP_FRAMES, args.frames // 3)
     sequence = synthetic_sequence(model, num_cameras=args.cameras, num_frames=args.frames, fps=FPS,
@@ -361,7 +360,7 @@ def run_real(args: argparse.Namespace) -> int:
 
     import smplx_jax
     from smplx_jax.cameras import triangulate
-    from smplx_jax.cli._fit import (as_dtype, enable_compilation_cache, fit_cameras, fit_config, parts_text,
+    from smplx_jax.cli._fit import (as_dtype, fit_cameras, fit_config, parts_text,
                                     run_fit, summary, write_outputs)
     from smplx_jax.cli._posing import pose_sequence
     from smplx_jax.cli._run import detect_cached
@@ -385,8 +384,6 @@ def run_real(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     keypoints = detect_cached(videos, args.out, frames=frames, quiet=args.quiet, command="demo")
     cameras = fit_cameras(cameras, keypoints, by_order=False, command="demo")
-
-    enable_compilation_cache()
     model = smplx_jax.load_model(args.model)
     cameras = as_dtype(cameras, model.dtype)
     used = [name for name in names if name != held]

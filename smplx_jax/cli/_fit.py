@@ -6,7 +6,6 @@ The helpers here (input pairing, the progress line, the outputs, the summary) ar
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -16,12 +15,10 @@ HELP = "Fit SMPL-X to multi-view keypoints (from `smplx-jax detect`) with a cali
 UNIFORM_SCALE_TOLERANCE = 0.02
 """A keypoint image size is taken for the calibration image scaled uniformly (and letterboxed) when its width and
 height ratios to the calibration's differ by less than this fraction; the cameras are then rescaled to it."""
-CACHE_ENV = "SMPLX_JAX_CACHE"
-"""Environment variable: folder of JAX's persistent compilation cache, or 'off'. Default ~/.cache/smplx-jax/jax."""
 GENDER = "neutral"
 """Gender written to amass.npz (the bundled model and the usual SMPL-X fits are gender-neutral)."""
 FIT_STAGES = {"start": "stage 1/2: body against the triangulated skeleton",
-              "fit": "stage 2/2: all parts against the 2D detections"}
+              "joint": "stage 2/2: all parts against the 2D detections"}
 """The stages that `smplx_jax.fit` reports progress for, in order, and how the progress line names them."""
 
 
@@ -150,31 +147,6 @@ def load_inputs(args: argparse.Namespace, *, command: str = "fit"):
 
 # ---------------------------------------------------------------------------------------------------------------------
 # Fitting
-
-
-def enable_compilation_cache() -> str | None:
-    """Turn on JAX's persistent compilation cache (a second run skips most compilation); returns its folder.
-
-    Folder: ``$SMPLX_JAX_CACHE``, or ``$XDG_CACHE_HOME/smplx-jax/jax`` (default ``~/.cache/smplx-jax/jax``);
-    ``SMPLX_JAX_CACHE=off`` disables it. Leaves a cache that the caller configured alone.
-    """
-    import jax
-
-    setting = os.environ.get(CACHE_ENV, "")
-    if setting.lower() in ("off", "0", "none", "false"):
-        return None
-    if jax.config.jax_compilation_cache_dir:
-        return jax.config.jax_compilation_cache_dir
-    folder = Path(setting) if setting else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / \
-        "smplx-jax" / "jax"
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return None
-    jax.config.update("jax_compilation_cache_dir", str(folder))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return str(folder)
 
 
 def run_fit(model, cameras, keypoints, config, *, quiet: bool = False, label: str = "fit"):
@@ -319,7 +291,6 @@ def run(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out {args.out}: is a file; expected a folder")
     cameras, keypoints, start = load_inputs(args)
-    enable_compilation_cache()
     model = smplx_jax.load_model(args.model)
     result, seconds = run_fit(model, as_dtype(cameras, model.dtype), keypoints, config, quiet=args.quiet)
     written = write_outputs(args.out, result, model, cameras, frame_start=start, glb=args.glb)

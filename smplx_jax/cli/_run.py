@@ -74,7 +74,7 @@ def _check_pairing(cameras, names: list[str], by_order: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     import smplx_jax
     from smplx_jax.cli import _render as render
-    from smplx_jax.cli._fit import (as_dtype, enable_compilation_cache, fit_cameras, fit_config, parts_text,
+    from smplx_jax.cli._fit import (as_dtype, fit_cameras, fit_config, parts_text,
                                     run_fit, summary, write_outputs)
     from smplx_jax.detect import parse_frame_range
     from smplx_jax.io import load_cameras
@@ -99,7 +99,6 @@ def run(args: argparse.Namespace) -> int:
     keypoints = detect_cached(list(args.videos), args.out, frames=frames, quiet=args.quiet, command="run",
                               workers=args.workers)
     cameras = fit_cameras(cameras, keypoints, by_order=args.by_order, command="run")
-    enable_compilation_cache()
     model = smplx_jax.load_model(args.model)
     cameras = as_dtype(cameras, model.dtype)
     result, seconds = run_fit(model, cameras, keypoints, config, quiet=args.quiet)
