@@ -142,7 +142,7 @@ def full_variables(goal: FrameObjective, x: np.ndarray) -> np.ndarray:
 
 def joints_of(problem, base: np.ndarray, betas: np.ndarray) -> np.ndarray:
     """(F', 127, 3) model joints of per-frame vectors ``base`` (F', N, any frames) with shape ``betas``."""
-    constants = problem.sequence_problem(joint_stage(problem), base, betas, slice(0, 1)).constants
+    constants = problem.constants(joint_stage(problem), betas)
     dtype = problem.model.dtype
     _, joints = posed_keypoints(constants["frame"], problem.layout, jnp.asarray(base, dtype),
                                 jnp.asarray(betas, dtype))
