@@ -10,6 +10,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 from jaxtyping import Array, Float
 
 from smplx_jax.cameras import Cameras, project_jit
@@ -136,10 +137,11 @@ def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.nda
         betas = np.asarray(y.shared)
         stage = stage.with_fixed_shape()
     results, stats = [], []
+    whole = problem.sequence_problem(stage, base, betas)  # data and constants built once, sliced per window
     for start, stop in spans:
         frames = slice(start, stop)
-        y, st = solve_sequence(problem.sequence_problem(stage, base, betas, frames),
-                               problem.start(stage, base, betas, frames), solve_settings(config, stage))
+        y, st = solve_sequence(whole.select_frames(frames), problem.start(stage, base, betas, frames),
+                               solve_settings(config, stage))
         results.append((start, stop, np.asarray(y.frames)))
         stats.append(st)
         if stage.solve_shape:
@@ -157,8 +159,6 @@ def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.nda
 
 
 def _result_name(result) -> str:
-    import optimistix as optx
-
     for name in ("successful", "nonlinear_max_steps_reached", "nonlinear_divergence"):
         if result == getattr(optx.RESULTS, name):
             return name

@@ -12,7 +12,6 @@ import dataclasses
 import time
 from typing import Any
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -183,12 +182,12 @@ class FitProblem:
         if base.shape != self.base.shape:
             raise ValueError(f"FitProblem.sequence_problem: base has shape {base.shape}, expected {self.base.shape} "
                              "(every frame of the sequence; pick frames with `frames`)")
-        data = jax.tree_util.tree_map(lambda a: a[frames], self.data(stage, base))
         dtype = self.model.dtype
         smoothing = Smoothing(variables=jnp.asarray(stage.smoothing_weights(self.layout), dtype),
                               features=jnp.asarray(stage.smooth_joints, dtype))
-        return SequenceProblem(frame=self.frame_function(stage, analytic), data=data,
-                               constants=self.constants(stage, betas), smoothing=smoothing)
+        whole = SequenceProblem(frame=self.frame_function(stage, analytic), data=self.data(stage, base),
+                                constants=self.constants(stage, betas), smoothing=smoothing)
+        return whole if isinstance(frames, slice) and frames == slice(None) else whole.select_frames(frames)
 
     def start(self, stage: Stage, base: np.ndarray, betas: np.ndarray, frames: Frames = slice(None)
               ) -> SequenceVariables:

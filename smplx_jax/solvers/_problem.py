@@ -18,7 +18,8 @@ from typing import Any
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float, PyTree
+import numpy as np
+from jaxtyping import Array, Float, Int, PyTree
 
 from smplx_jax.solvers._linearisation import Linearisation, Rows
 
@@ -81,6 +82,11 @@ class SequenceProblem(eqx.Module):
     constants: PyTree
     """Shared by all frames (no frame axis)."""
     smoothing: Smoothing
+
+    def select_frames(self, frames: slice | np.ndarray | Int[Array, "F2"]) -> "SequenceProblem":
+        """The same problem over some of its frames (a window, a sample): the per-frame data sliced."""
+        return SequenceProblem(frame=self.frame, data=jax.tree_util.tree_map(lambda a: a[frames], self.data),
+                               constants=self.constants, smoothing=self.smoothing)
 
     def frame_residuals(self, y: SequenceVariables) -> tuple[PyTree[Array], Float[Array, "F G"]]:
         """Every frame's rows (leading F) and features (F, G)."""

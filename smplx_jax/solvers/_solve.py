@@ -12,8 +12,6 @@ import dataclasses
 from typing import Any, Callable
 
 import equinox as eqx
-import jax
-import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
