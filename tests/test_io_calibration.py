@@ -12,7 +12,8 @@ from smplx_jax.cameras import Cameras, project
 from smplx_jax.io import check_image_sizes, load_cameras, match_cameras, rescale_cameras, save_cameras
 from test_cameras import random_cameras
 
-DEMO = Path(__file__).resolve().parents[2] / "shared" / "data" / "pose2sim_demo" / "calibration"
+DEMO = Path(__file__).resolve().parent / "data" / "pose2sim_demo"
+"""The Pose2Sim demo calibrations, copied with their licence (tests/data/pose2sim_demo/README.md)."""
 ROUND_TRIP_TOL = 1e-12
 TEXT_ROUND_TRIP_TOL = 1e-9  # formats written as decimal text by the test's own writer
 
