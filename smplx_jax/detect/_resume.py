@@ -10,12 +10,12 @@ atomically, so an interrupted run leaves only whole chunks.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 
 import numpy as np
 
+from smplx_jax.io import atomic_write
 from smplx_jax.landmarks import PART_NAMES
 
 FORMAT_VERSION = 1
@@ -83,12 +83,9 @@ def resume_point(folder: Path, start: int, stop: int) -> tuple[int, np.ndarray |
 
 
 def save_chunk(folder: Path, first: int, arrays: dict[str, np.ndarray], track: np.ndarray) -> None:
-    """Write one chunk atomically (a temporary file in the same folder, then renamed)."""
-    path = _chunk_path(folder, first)
-    temporary = path.with_name(path.name + ".tmp")
-    with open(temporary, "wb") as file:
+    """Write one chunk atomically (`smplx_jax.io.atomic_write`: a temporary file in the same folder, then renamed)."""
+    with atomic_write(_chunk_path(folder, first)) as temporary, open(temporary, "wb") as file:
         np.savez(file, allow_pickle=True, track=track, **{part: arrays[part].astype(np.float32) for part in PART_NAMES})
-    os.replace(temporary, path)
 
 
 def load_view(folder: Path, start: int, stop: int) -> dict[str, np.ndarray]:

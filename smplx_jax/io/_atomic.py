@@ -1,38 +1,91 @@
-"""Atomic file writing: write a temporary file in the destination folder, then rename it over the final name."""
+"""Atomic file writing: write a temporary file in the destination folder, then rename it over the final name.
+
+Temporary files are named `TEMP_PREFIX<pid>.<random>.<final name>` (hidden, ending in the final name, so its
+suffix is kept for writers that choose the format by it). A process killed while writing (SIGKILL, power loss) leaves
+its temporary file behind; the next `atomic_write` into the same folder removes every such file whose process is no
+longer running (`remove_stale_temporaries`). A path that is itself one of these temporary names is written in
+place: the outer `atomic_write` that made it renames it, so there are never temporaries of temporaries.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import re
+import secrets
+import time
 from pathlib import Path
+
+TEMP_PREFIX = ".smplx-jax-tmp."
+"""Every temporary file that `atomic_write` makes starts with this (then the writer's process id)."""
+STALE_AFTER_S = 24 * 3600.0
+"""A temporary file older than this (seconds since its last change) is stale even if a process with its writer's id
+runs (process ids are reused)."""
+_TEMP_NAME = re.compile(re.escape(TEMP_PREFIX) + r"(\d+)\.[0-9a-f]+\.")
+
+
+def is_temporary(path) -> bool:
+    """Whether `path` is a temporary file name made by `atomic_write`."""
+    return _TEMP_NAME.match(Path(path).name) is not None
+
+
+def _process_runs(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder) -> list[Path]:
+    """Delete the temporary files of `atomic_write` in `folder` whose writer is gone; returns what was deleted."""
+    removed = []
+    now = time.time()
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(folder):
+            match = _TEMP_NAME.match(entry.name)
+            if match is None or not entry.is_file(follow_symlinks=False):
+                continue
+            pid = int(match.group(1))
+            try:
+                age = now - entry.stat(follow_symlinks=False).st_mtime
+                if pid != os.getpid() and (not _process_runs(pid) or age > STALE_AFTER_S):
+                    os.unlink(entry.path)
+                    removed.append(Path(entry.path))
+            except OSError:  # removed meanwhile by another run, or not ours to remove
+                continue
+    return removed
 
 
 @contextlib.contextmanager
 def atomic_write(path):
-    """Yield a temporary path next to `path` (same suffix); on success rename it to `path`, on error delete it.
+    """Yield a temporary path next to `path` (ending in its name); on success rename it to `path`, on error delete it.
 
-    An interrupted run never leaves a half-written file under the final name. Raises FileNotFoundError when the
-    destination folder does not exist.
+    An interrupted run never leaves a half-written file under the final name, and stale temporary files of killed
+    runs in the folder are removed first (module docstring).
+
+    Raises:
+        FileNotFoundError: the destination folder does not exist.
+        IsADirectoryError: `path` is an existing folder.
     """
     path = Path(path)
     folder = path.parent
     if not folder.is_dir():
         raise FileNotFoundError(f"{path}: folder {folder} does not exist; create it first")
-    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{''.join(path.suffixes[-1:])}",
-                                         dir=folder)
-    os.close(handle)
-    temp = Path(temp_name)
-    os.chmod(temp, 0o666 & ~_current_umask())  # mkstemp makes 0600 files; give the usual permissions
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a directory; expected a file name")
+    if is_temporary(path):  # already an outer atomic_write's temporary file: that one renames it
+        yield path
+        return
+    remove_stale_temporaries(folder)
+    temp = folder / f"{TEMP_PREFIX}{os.getpid()}.{secrets.token_hex(4)}.{path.name}"
+    descriptor = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask applies, as for open()
+    os.close(descriptor)
     try:
         yield temp
         os.replace(temp, path)
     finally:
         if temp.exists():
             temp.unlink()
-
-
-def _current_umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
