@@ -1,10 +1,13 @@
-"""EasyMocap / OpenCV FileStorage calibration reader: `intri.yml` + `extri.yml`.
+"""EasyMocap / OpenCV FileStorage calibration: `intri.yml` + `extri.yml`, reader and writer.
 
 `intri.yml`: `names` (list), `K_<cam>` (3×3), `dist_<cam>` (1×5 or 1×4: k1 k2 p1 p2 [k3]), optional `H_<cam>`,
 `W_<cam>` (image height and width). Without them the image size is estimated as twice the principal point,
 rounded (as Pose2Sim does): check it against the videos with `check_image_sizes`.
 `extri.yml`: `names`, `Rot_<cam>` (3×3) and/or `R_<cam>` (Rodrigues 3×1), `T_<cam>` (3×1, metres), world→camera.
 When both rotations are present they must agree.
+The writer writes what EasyMocap's `write_camera` (easymocap/mytools/camera_utils.py) writes and its `read_camera`
+reads, through OpenCV's FileStorage: `names`, `K_`, `dist_` (1×5), `H_`, `W_` in `intri.yml`; `names`, `R_`
+(Rodrigues 3×1), `Rot_` (3×3), `T_` (3×1) in `extri.yml`.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from smplx_jax.cameras import Cameras
+from smplx_jax.io._atomic import atomic_write
 from smplx_jax.io._camera_checks import as_array, build_cameras, check_rotation, rodrigues_to_matrix
 
 INTRINSICS_NAME = "intri.yml"
@@ -37,8 +41,9 @@ def _open(path: Path):
 
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as error:
-        reason = str(error).strip().splitlines()[-1]
+    except (cv2.error, SystemError) as error:  # OpenCV's parser may raise cv2.error wrapped in a SystemError
+        cause = error.__cause__ or error.__context__ or error
+        reason = (str(cause).strip().splitlines() or [type(cause).__name__])[-1]
         raise ValueError(f"{path}: not an OpenCV FileStorage YAML file ({reason})") from None
     if not storage.isOpened():
         raise ValueError(f"{path}: OpenCV could not open it as a FileStorage YAML file")
@@ -62,7 +67,12 @@ def _matrix(path: Path, storage, key: str, camera: str, required: bool = True):
         if required:
             raise ValueError(f"{path}: camera {camera!r}: missing key {key!r}")
         return None
-    value = node.mat() if node.isMap() else node.real()
+    import cv2
+
+    try:
+        value = node.mat() if node.isMap() else node.real()
+    except (cv2.error, SystemError):  # e.g. a matrix cut off by a truncated file
+        value = None
     if value is None:
         raise ValueError(f"{path}: camera {camera!r}: key {key!r} is not a matrix or number")
     return value
@@ -106,3 +116,36 @@ def read_easymocap(path: Path) -> Cameras:
                         "dist": _matrix(intri_path, intri, f"dist_{name}", name),
                         "R": R, "t": _matrix(extri_path, extri, f"T_{name}", name)})
     return build_cameras(source, entries)
+
+
+def easymocap_folder(path) -> Path:
+    """The folder that `write_easymocap` writes into for `path`: the folder itself or that of intri.yml / extri.yml."""
+    path = Path(path)
+    return path.parent if path.name in (INTRINSICS_NAME, EXTRINSICS_NAME) else path
+
+
+def write_easymocap(cameras: Cameras, path) -> None:
+    """Write `cameras` as EasyMocap's `intri.yml` + `extri.yml` in the folder `path` (or beside `path` when it names
+    either file); each file is written atomically. FileNotFoundError if the folder does not exist."""
+    import cv2
+
+    folder = easymocap_folder(path)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{path}: folder {folder} does not exist; create it first (EasyMocap's calibration is "
+                                f"two files, {INTRINSICS_NAME} and {EXTRINSICS_NAME}, in one folder)")
+    with atomic_write(folder / INTRINSICS_NAME) as intri_temp, atomic_write(folder / EXTRINSICS_NAME) as extri_temp:
+        intri = cv2.FileStorage(str(intri_temp), cv2.FILE_STORAGE_WRITE)
+        extri = cv2.FileStorage(str(extri_temp), cv2.FILE_STORAGE_WRITE)
+        intri.write("names", list(cameras.names))
+        extri.write("names", list(cameras.names))
+        for c, name in enumerate(cameras.names):
+            R = np.asarray(cameras.R[c], dtype=np.float64)
+            intri.write(f"K_{name}", np.asarray(cameras.K[c], dtype=np.float64))
+            intri.write(f"dist_{name}", np.asarray(cameras.dist[c], dtype=np.float64).reshape(1, -1))
+            intri.write(f"H_{name}", int(cameras.image_size[c, 1]))
+            intri.write(f"W_{name}", int(cameras.image_size[c, 0]))
+            extri.write(f"R_{name}", cv2.Rodrigues(R)[0])
+            extri.write(f"Rot_{name}", R)
+            extri.write(f"T_{name}", np.asarray(cameras.t[c], dtype=np.float64).reshape(3, 1))
+        intri.release()
+        extri.release()

@@ -1,4 +1,4 @@
-"""Qualisys `.qca.txt` (XML) calibration reader, following Pose2Sim's converter convention.
+"""Qualisys `.qca.txt` (XML) calibration: reader and writer, following Pose2Sim's converter convention.
 
 Per `<camera serial=...>`:
 - `<fov_video left top right bottom>`: the video window on the sensor, inclusive pixel bounds; image size
@@ -11,6 +11,8 @@ Per `<camera serial=...>`:
   whose rows are the camera axes in a y-up, z-backward camera frame; OpenCV's world→camera rotation is
   `R = diag(1, -1, -1) @ M` (Pose2Sim's "rotate by π about x"), and `t = -R @ position / 1000`.
 Cameras are returned in natural order of their serial, as Pose2Sim does.
+The writer inverts this with the video window at the sensor's origin (`left = top = 0`) and the camera name as
+`serial`; Qualisys has no skew, so a camera with a non-zero skew is refused.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import xml.etree.ElementTree as ElementTree
 import numpy as np
 
 from smplx_jax.cameras import Cameras
+from smplx_jax.io._atomic import atomic_write
 from smplx_jax.io._camera_checks import as_array, build_cameras, check_rotation
 
 SUBPIXELS_PER_PIXEL = 64  # Qualisys sensor coordinates are in 1/64 pixel
@@ -39,11 +42,15 @@ def _child(path, camera: str, element: ElementTree.Element, tag: str) -> Element
     return child
 
 
-def _attributes(path, camera: str, element: ElementTree.Element, tag: str, keys: tuple[str, ...]) -> dict[str, float]:
+def _attributes(path, camera: str, element: ElementTree.Element, tag: str, keys: tuple[str, ...],
+                defaults: dict[str, float] | None = None) -> dict[str, float]:
     child = _child(path, camera, element, tag)
     values = {}
     for key in keys:
         text = child.get(key)
+        if text is None and defaults is not None and key in defaults:
+            values[key] = defaults[key]
+            continue
         if text is None:
             raise ValueError(f"{path}: camera {camera!r}: <{tag}> lacks attribute {key!r}")
         try:
@@ -67,8 +74,9 @@ def read_qualisys(path, text: str) -> Cameras:
         fov = _attributes(path, name, element, "fov_video", ("left", "top", "right", "bottom"))
         intr = _attributes(path, name, element, "intrinsic",
                            ("focalLengthU", "focalLengthV", "centerPointU", "centerPointV", "radialDistortion1",
-                            "radialDistortion2", "tangentalDistortion1", "tangentalDistortion2"))
-        k3 = float(_child(path, name, element, "intrinsic").get("radialDistortion3", 0.0))
+                            "radialDistortion2", "tangentalDistortion1", "tangentalDistortion2", "radialDistortion3"),
+                           defaults={"radialDistortion3": 0.0})
+        k3 = intr["radialDistortion3"]
         pose = _attributes(path, name, element, "transform",
                            ("x", "y", "z") + tuple(f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)))
         M = np.array([[pose[f"r{i}{j}"] for j in (1, 2, 3)] for i in (1, 2, 3)])
@@ -85,3 +93,46 @@ def read_qualisys(path, text: str) -> Cameras:
         entries.append({"name": name, "image_size": size, "K": K, "dist": dist, "R": R, "t": -R @ position})
     entries.sort(key=lambda entry: _natural_key(entry["name"]))
     return build_cameras(str(path), entries)
+
+
+def _number(value) -> str:
+    return repr(float(value))  # the shortest text that reads back to the same float64
+
+
+def qualisys_text(cameras: Cameras, source="cameras") -> str:
+    """The `.qca.txt` XML of `cameras` (every number written exactly, by repr)."""
+    root = ElementTree.Element("calibration", {"source": "smplx-jax", "type": "regular"})
+    group = ElementTree.SubElement(root, "cameras")
+    for c, name in enumerate(cameras.names):
+        K = np.asarray(cameras.K[c], dtype=np.float64)
+        if K[0, 1] != 0:
+            raise ValueError(f"{source}: camera {name!r} field 'K': skew {float(K[0, 1])!r} found, expected 0 (Qualisys "
+                             f"calibrations have no skew)")
+        R = np.asarray(cameras.R[c], dtype=np.float64)
+        dist = np.asarray(cameras.dist[c], dtype=np.float64)
+        width, height = (int(v) for v in np.asarray(cameras.image_size[c]))
+        M = QUALISYS_TO_OPENCV @ R  # QUALISYS_TO_OPENCV is its own inverse
+        position = -R.T @ np.asarray(cameras.t[c], dtype=np.float64) * MM_PER_M
+        camera = ElementTree.SubElement(group, "camera", {"active": "1", "serial": name, "model": "none"})
+        window = {"left": "0", "top": "0", "right": str(width - 1), "bottom": str(height - 1)}
+        ElementTree.SubElement(camera, "fov_video", window)
+        transform = {"x": _number(position[0]), "y": _number(position[1]), "z": _number(position[2])}
+        transform.update({f"r{i + 1}{j + 1}": _number(M[i, j]) for i in range(3) for j in range(3)})
+        ElementTree.SubElement(camera, "transform", transform)
+        ElementTree.SubElement(camera, "intrinsic", {
+            "focalLengthU": _number(K[0, 0] * SUBPIXELS_PER_PIXEL),
+            "focalLengthV": _number(K[1, 1] * SUBPIXELS_PER_PIXEL),
+            "centerPointU": _number(K[0, 2] * SUBPIXELS_PER_PIXEL),
+            "centerPointV": _number(K[1, 2] * SUBPIXELS_PER_PIXEL),
+            "radialDistortion1": _number(dist[0]), "radialDistortion2": _number(dist[1]),
+            "radialDistortion3": _number(dist[4]), "tangentalDistortion1": _number(dist[2]),
+            "tangentalDistortion2": _number(dist[3]), "skew": "0.0"})
+    ElementTree.indent(root)
+    return "<?xml version='1.0' encoding='ASCII'?>\n" + ElementTree.tostring(root, encoding="unicode") + "\n"
+
+
+def write_qualisys(cameras: Cameras, path) -> None:
+    """Write `cameras` as a Qualisys `.qca.txt` (atomically); ValueError for a camera with skew."""
+    text = qualisys_text(cameras, source=str(path))
+    with atomic_write(path) as temp:
+        temp.write_text(text, encoding="ascii", errors="xmlcharrefreplace")

@@ -1,0 +1,27 @@
+"""`smplx-jax convert`: a calibration from one format to another (`load_cameras` then `save_cameras`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = ("Convert a calibration (our JSON, Pose2Sim TOML, EasyMocap intri.yml + extri.yml, Qualisys .qca.txt) to "
+        "another of these formats, chosen by OUT's name or --format.")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("source", type=Path, metavar="IN", help="calibration to read (format found from its content)")
+    parser.add_argument("out", type=Path, metavar="OUT",
+                        help="file to write: .json, .toml (Pose2Sim), .qca.txt (Qualisys), or a folder / intri.yml "
+                             "(EasyMocap)")
+    parser.add_argument("--format", default=None, choices=("json", "pose2sim", "easymocap", "qualisys"),
+                        help="output format (default: from OUT's name)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from smplx_jax.io import load_cameras, save_cameras
+
+    cameras = load_cameras(args.source)
+    save_cameras(cameras, args.out, format=args.format)
+    print(f"wrote {args.out} ({cameras.num_cameras} cameras: {', '.join(cameras.names)})")
+    return 0
