@@ -107,11 +107,11 @@ def test_fit_by_order_with_other_names_and_glb(demo, tmp_path):
     assert (tmp_path / "out" / "fit.glb").read_bytes()[:4] == b"glTF"
 
 
-def _one_error_line(code: int, stderr: str, *fragments: str) -> None:
+def _one_error_line(code: int, stderr: str, *fragments: str, command: str = "fit") -> None:
     assert code == 2
     lines = stderr.strip().splitlines()
     assert len(lines) == 1, f"expected one line, got:\n{stderr}"
-    assert lines[0].startswith("smplx-jax fit: error: ")
+    assert lines[0].startswith(f"smplx-jax {command}: error: ")
     for fragment in fragments:
         assert fragment in lines[0], f"{fragment!r} not in {lines[0]!r}"
 
@@ -169,3 +169,24 @@ def test_failed_fit_leaves_existing_fit_untouched(demo, tmp_path, monkeypatch):
     _one_error_line(code, stderr, "simulated failure")
     assert (out / "fit.npz").read_bytes() == b"an earlier good fit"
     assert sorted(p.name for p in out.iterdir()) == ["fit.npz"]
+
+
+@pytest.mark.parametrize("command", ["fit", "demo"])
+def test_out_under_a_file_fails_before_fitting(demo, tmp_path, monkeypatch, command):
+    """`--out afile.txt/sub` is refused up front (it used to fail with NotADirectoryError after the whole fit)."""
+    import smplx_jax
+
+    calls = []
+    monkeypatch.setattr(smplx_jax, "fit", lambda *args, **kwargs: calls.append(args))
+    blocker = tmp_path / "afile.txt"
+    blocker.write_text("not a folder")
+    out = blocker / "sub"
+    if command == "fit":
+        argv = ["fit", "--calib", str(demo["folder"] / "calibration.json"),
+                "--keypoints", str(demo["folder"] / "keypoints.npz"), "--out", str(out), "--quiet"]
+    else:
+        argv = ["demo", "--out", str(out), *DEMO_ARGS]
+    code, _, stderr = run_cli(argv)
+    _one_error_line(code, stderr, f"--out {out}", f"lies under {blocker}, which is a file", command=command)
+    assert not calls, "the fit ran before the output folder was checked"
+    assert blocker.read_text() == "not a folder"

@@ -219,8 +219,6 @@ def _check_options(args: argparse.Namespace) -> None:
         raise ValueError(f"--frames {args.frames}: expected at least 3 frames")
     if not args.noise >= 0:
         raise ValueError(f"--noise {args.noise}: expected a standard deviation >= 0 pixels")
-    if args.out.exists() and not args.out.is_dir():
-        raise ValueError(f"--out {args.out}: is a file; expected a folder")
 
 
 def _swap_text(truth, found, names) -> str:
@@ -238,56 +236,55 @@ def run_synthetic(args: argparse.Namespace) -> int:
     import numpy as np
 
     import smplx_jax
-    from smplx_jax.cli._fit import (as_dtype, fit_config, parts_text, run_fit, summary,
-                                    write_outputs)
+    from smplx_jax.cli._fit import fit_config
+    from smplx_jax.cli._pipeline import as_dtype, check_out_dir, fit_and_write, fit_params, parts_text, summary
     from smplx_jax.cli._posing import pose_sequence
     from smplx_jax.evaluation import evaluate, format_table, save_ground_truth, synthetic_sequence
-    from smplx_jax.io import save_cameras, save_keypoints
+    from smplx_jax.io import atomic_write, save_cameras, save_keypoints
 
     began = time.perf_counter()
     _check_options(args)
     config = fit_config(args)
+    check_out_dir(args.out)
     model = smplx_jax.load_model(args.model)
     swap_frames = min(SWAP_FRAMES, args.frames // 3)
     sequence = synthetic_sequence(model, num_cameras=args.cameras, num_frames=args.frames, fps=FPS,
                                   noise_px=args.noise, swap_view=1, swap_frames=swap_frames, seed=args.seed)
-    cameras = as_dtype(sequence.cameras, model.dtype)
+    cameras = as_dtype(sequence.cameras, model.dtype)  # the demo's pictures use them too
     print(f"synthetic sequence: {args.frames} frames at {FPS:g} fps, {args.cameras} cameras in a ring, noise "
           f"{args.noise:g} px, 5% gross outliers, each hand missing in a third of the frames, {cameras.names[1]} "
           f"with left and right swapped for {swap_frames} frames (seed {args.seed})")
-    args.out.mkdir(parents=True, exist_ok=True)
     save_keypoints(sequence.keypoints, args.out / "keypoints.npz")
     save_cameras(sequence.cameras, args.out / "calibration.json")
     save_ground_truth(args.out / "gt.npz", sequence, model=model)
 
-    result, seconds = run_fit(model, cameras, sequence.keypoints, config, quiet=args.quiet)
-    params = {name: np.asarray(value) for name, value in result.params.as_dict().items()}
-    params["betas"] = np.asarray(result.betas)
-    vertices, _, _, _ = pose_sequence(model, params)
+    fitted = fit_and_write(model, cameras, sequence.keypoints, config, args.out, glb=args.glb, calibration=False,
+                           quiet=args.quiet)
+    result, seconds = fitted.result, fitted.seconds
+    vertices, _, _, _ = pose_sequence(model, fit_params(result))
     with np.load(args.out / "gt.npz") as gt:
         gt_vertices = gt["vertices"]
     metrics = evaluate(result.joints, sequence.joints, fit_vertices=vertices, gt_vertices=gt_vertices, fps=FPS)
-    written = write_outputs(args.out, result, model, cameras, glb=args.glb, calibration=False)
 
     faces = np.asarray(model.faces)
     sheet = args.out / "contact_sheet.png"
     write_contact_sheet(sheet, result, cameras, sequence.keypoints, vertices, faces)
-    written += [args.out / "gt.npz", args.out / "keypoints.npz", args.out / "calibration.json", sheet]
+    written = [args.out / "gt.npz", args.out / "keypoints.npz", args.out / "calibration.json", sheet]
     if not args.no_video:
         video = args.out / "overlay.mp4"
         write_overlay_video(video, result, cameras, sequence.keypoints, vertices, faces, quiet=args.quiet)
         written.append(video)
+    payload = {"fit_seconds": seconds, "frames_per_second": result.num_frames / seconds,
+               "reprojection_error_px": {name: float(np.nanmean(result.reprojection_error_px[:, c]))
+                                         for c, name in enumerate(result.camera_names)}, **metrics}
+    with atomic_write(args.out / "metrics.json") as temp:
+        temp.write_text(json.dumps(payload, indent=2, default=lambda value: None) + "\n")
+    written.append(args.out / "metrics.json")
 
     print(summary(result, seconds, parts=parts_text(config)))
     print(f"left/right swap, truth vs found: {_swap_text(sequence.swapped, np.asarray(result.swapped), cameras.names)}")
     print(format_table(metrics))
-    payload = {"fit_seconds": seconds, "frames_per_second": result.num_frames / seconds,
-               "reprojection_error_px": {name: float(np.nanmean(result.reprojection_error_px[:, c]))
-                                         for c, name in enumerate(result.camera_names)}, **metrics}
-    with open(args.out / "metrics.json", "w") as handle:
-        json.dump(payload, handle, indent=2, default=lambda value: None)
-    written.append(args.out / "metrics.json")
-    print("wrote " + ", ".join(str(path) for path in written))
+    print("wrote " + ", ".join(str(path) for path in [*fitted.written, *written]))
     print(f"demo finished in {time.perf_counter() - began:.1f} s. Next: smplx-jax eval --fit {args.out}/fit.npz "
           f"--gt {args.out}/gt.npz")
     return 0
@@ -360,16 +357,15 @@ def run_real(args: argparse.Namespace) -> int:
 
     import smplx_jax
     from smplx_jax.cameras import triangulate
-    from smplx_jax.cli._fit import (as_dtype, fit_cameras, fit_config, parts_text,
-                                    run_fit, summary, write_outputs)
+    from smplx_jax.cli._fit import fit_config
+    from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, fit_and_write, fit_cameras, fit_params,
+                                         parts_text, summary)
     from smplx_jax.cli._posing import pose_sequence
     from smplx_jax.cli._run import detect_cached
     from smplx_jax.detect import parse_frame_range
-    from smplx_jax.io import load_cameras
+    from smplx_jax.io import atomic_write, load_cameras
 
     began = time.perf_counter()
-    if args.out.exists() and not args.out.is_dir():
-        raise ValueError(f"--out {args.out}: is a file; expected a folder")
     config = fit_config(args)
     calibration, videos = find_real_inputs(args.real)
     cameras = load_cameras(calibration)
@@ -381,19 +377,17 @@ def run_real(args: argparse.Namespace) -> int:
     frames = parse_frame_range(args.real_frames)
     print(f"real sequence {args.real}: {len(videos)} views ({', '.join(names)}), calibration {calibration.name} "
           f"paired {how}; held-out view {held}")
-    args.out.mkdir(parents=True, exist_ok=True)
+    check_out_dir(args.out)
     keypoints = detect_cached(videos, args.out, frames=frames, quiet=args.quiet, command="demo")
     cameras = fit_cameras(cameras, keypoints, by_order=False, command="demo")
     model = smplx_jax.load_model(args.model)
     cameras = as_dtype(cameras, model.dtype)
     used = [name for name in names if name != held]
     fit_keypoints = keypoints.select_cameras(used)
-    result, seconds = run_fit(model, cameras.select(used), fit_keypoints, config, quiet=args.quiet)
-    written = write_outputs(args.out, result, model, cameras.select(used), frame_start=frames[0] or 0,
-                            glb=args.glb)
-    params = {name: np.asarray(value) for name, value in result.params.as_dict().items()}
-    params["betas"] = np.asarray(result.betas)
-    _, points, _, has_map = pose_sequence(model, params)
+    fitted = fit_and_write(model, cameras.select(used), fit_keypoints, config, args.out,
+                           frame_start=frames[0] or 0, glb=args.glb, quiet=args.quiet)
+    result, seconds, written = fitted.result, fitted.seconds, list(fitted.written)
+    _, points, _, has_map = pose_sequence(model, fit_params(result))
     if not has_map:
         raise ValueError(f"model {model.name}: no MediaPipe keypoint map, so the held-out view cannot be scored")
     held_camera = cameras.select([held])
@@ -413,8 +407,8 @@ def run_real(args: argparse.Namespace) -> int:
               "points_scored": int(both.sum()), "fit": stats(fit_error), "triangulation": stats(tri_error),
               "fit_only_points": int((np.isfinite(fit_error) & ~both).sum()),
               "fit_seconds": seconds}
-    with open(args.out / "heldout.json", "w") as handle:
-        json.dump(report, handle, indent=2)
+    with atomic_write(args.out / "heldout.json") as temp:
+        temp.write_text(json.dumps(report, indent=2) + "\n")
     written.append(args.out / "heldout.json")
 
     print(summary(result, seconds, parts=parts_text(config)))

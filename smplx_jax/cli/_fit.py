@@ -1,25 +1,15 @@
 """`smplx-jax fit`: fit SMPL-X to a multi-view keypoint file with a calibration; writes fit.npz and amass.npz.
 
-The helpers here (input pairing, the progress line, the outputs, the summary) are shared by `demo` and `run`.
+The options here (`add_fit_options`, `fit_config`) are shared by `demo` and `run`; the load -> fit -> write steps
+live in `smplx_jax.cli._pipeline`.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-import time
 from pathlib import Path
 
 HELP = "Fit SMPL-X to multi-view keypoints (from `smplx-jax detect`) with a calibration; writes DIR/fit.npz."
-
-UNIFORM_SCALE_TOLERANCE = 0.02
-"""A keypoint image size is taken for the calibration image scaled uniformly (and letterboxed) when its width and
-height ratios to the calibration's differ by less than this fraction; the cameras are then rescaled to it."""
-GENDER = "neutral"
-"""Gender written to amass.npz (the bundled model and the usual SMPL-X fits are gender-neutral)."""
-FIT_STAGES = {"start": "stage 1/2: body against the triangulated skeleton",
-              "joint": "stage 2/2: all parts against the 2D detections"}
-"""The stages that `smplx_jax.fit` reports progress for, in order, and how the progress line names them."""
 
 
 def add_fit_options(parser: argparse.ArgumentParser) -> None:
@@ -52,29 +42,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_fit_options(parser)
 
 
-# ---------------------------------------------------------------------------------------------------------------------
-# Inputs
-
-
-def parse_frames(text: str | None, num_frames: int) -> tuple[int, int]:
-    """``"A:B"`` (either end optional) -> (start, stop) within ``num_frames``; ValueError naming the range."""
-    if text is None:
-        return 0, num_frames
-    parts = text.split(":")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        start = int(parts[0]) if parts[0].strip() else 0
-        stop = int(parts[1]) if parts[1].strip() else num_frames
-    except ValueError:
-        raise ValueError(f"--frames {text}: expected A:B with whole numbers, e.g. 0:100 (either end optional)") \
-            from None
-    if not 0 <= start < stop <= num_frames:
-        raise ValueError(f"--frames {text}: the keypoints have {num_frames} frames (0..{num_frames - 1}); expected "
-                         f"A:B with 0 <= A < B <= {num_frames}")
-    return start, stop
-
-
 def fit_config(args: argparse.Namespace):
     """The FitConfig that the command-line options ask for."""
     import dataclasses
@@ -95,205 +62,15 @@ def fit_config(args: argparse.Namespace):
     return config
 
 
-def fit_cameras(cameras, keypoints, *, by_order: bool, command: str):
-    """The calibration's cameras paired with the keypoint cameras (by name or by order), rescaled to the keypoints'
-    image sizes where those are the calibration images scaled uniformly; mismatches are warned about on stderr."""
-    import numpy as np
-
-    from smplx_jax.io import match_cameras, rescale_cameras
-
-    cameras = match_cameras(cameras, keypoints, by_order=by_order)
-    sizes = np.asarray(keypoints.image_size, np.float64)
-    calibrated = np.asarray(cameras.image_size, np.float64)
-    ratio = sizes / calibrated
-    uniform = np.abs(ratio[:, 0] - ratio[:, 1]) <= UNIFORM_SCALE_TOLERANCE * ratio.max(axis=1)
-    differs = np.any(sizes != calibrated, axis=1)
-    if not differs.any():
-        return cameras
-    for c in np.flatnonzero(differs):
-        name = cameras.names[c]
-        (w, h), (cw, ch) = sizes[c].astype(int), calibrated[c].astype(int)
-        if uniform[c]:
-            print(f"smplx-jax {command}: warning: camera {name!r}: keypoints are {w}×{h}, its calibration "
-                  f"{cw}×{ch}; rescaled the camera by {min(ratio[c]):.6g} (letterboxed, centred)", file=sys.stderr)
-        else:
-            print(f"smplx-jax {command}: warning: camera {name!r}: keypoints are {w}×{h}, its calibration "
-                  f"{cw}×{ch}, not a uniform scale; the calibration is used as it is (rotated or cropped video?)",
-                  file=sys.stderr)
-    target = np.where((differs & uniform)[:, None], sizes, calibrated)
-    return rescale_cameras(cameras, target)
-
-
-def load_inputs(args: argparse.Namespace, *, command: str = "fit"):
-    """(cameras, keypoints, frame start) for the `fit` options: loaded, paired, the frames and cameras selected."""
-    from smplx_jax.io import load_cameras, load_keypoints
-
-    cameras = load_cameras(args.calib)
-    keypoints = load_keypoints(args.keypoints)
-    start, stop = parse_frames(args.frames, keypoints.num_frames)
-    cameras = fit_cameras(cameras, keypoints, by_order=args.by_order, command=command)
-    if args.cameras is not None:
-        names = [name.strip() for name in args.cameras.split(",") if name.strip()]
-        if not names:
-            raise ValueError(f"--cameras {args.cameras!r}: expected comma-separated camera names")
-        missing = [name for name in names if name not in keypoints.camera_names]
-        if missing:
-            raise ValueError(f"--cameras: {missing} not in the keypoint file {args.keypoints}, which has "
-                             f"{list(keypoints.camera_names)}")
-        keypoints = keypoints.select_cameras(names)
-        cameras = cameras.select(names)
-    return cameras, keypoints.select_frames(start, stop), start
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# Fitting
-
-
-def run_fit(model, cameras, keypoints, config, *, quiet: bool = False, label: str = "fit"):
-    """`smplx_jax.fit` with a progress line (frames of the current stage); returns (FitResult, seconds)."""
-    from smplx_jax import fit
-    from smplx_jax._progress import Progress
-
-    num_frames, stages = keypoints.num_frames, list(FIT_STAGES)
-    progress = Progress(len(stages) * num_frames, label, unit="frames", quiet=quiet, ticker=True)
-    progress.set(0, status="preparing: swap repair, triangulation, start shape (the first run compiles)")
-    seen: list[str] = []
-
-    def report(stage: str, done: int, total: int) -> None:
-        if stage not in seen:
-            seen.append(stage)
-        index = min(seen.index(stage), len(stages) - 1)  # the stages in the order the fitter reports them
-        status = FIT_STAGES[stages[index]] if stage in FIT_STAGES or len(seen) <= len(stages) else stage
-        progress.set(index * num_frames + round(num_frames * done / max(total, 1)), status=status)
-
-    began = time.perf_counter()
-    try:
-        result = fit(model, cameras, keypoints, config, progress=report)
-    except BaseException:
-        progress.close(status="stopped")
-        raise
-    seconds = time.perf_counter() - began
-    progress.close(status=f"done in {seconds:.1f} s")
-    return result, seconds
-
-
-def as_dtype(cameras, dtype):
-    """The cameras with float arrays of ``dtype`` (the model's), so that every run of the fitter sees one dtype."""
-    import jax.numpy as jnp
-
-    from smplx_jax import Cameras
-
-    return Cameras(cameras.names, cameras.image_size, *(jnp.asarray(getattr(cameras, name), dtype)
-                                                        for name in ("K", "dist", "R", "t")))
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# Outputs
-
-
-def fit_params(result) -> dict:
-    """The fit's BodyParams fields as numpy (leading F; ``betas (B,)`` shared)."""
-    import numpy as np
-
-    params = {name: np.asarray(value) for name, value in result.params.as_dict().items()}
-    params["betas"] = np.asarray(result.betas)
-    return params
-
-
-def write_glb(path: Path, model, params: dict, fps: float) -> None:
-    """An animated skinned GLB of the fit (rest mesh of the fitted shape, poses as joint rotations)."""
-    import numpy as np
-
-    from smplx_jax.io import full_pose, save_animated_glb
-
-    betas = params["betas"]
-    shapedirs = np.asarray(model.shapedirs, np.float64)
-    # vck,k->vc: shape blend offsets of the fitted betas
-    rest = np.asarray(model.v_template, np.float64) + np.einsum("vck,k->vc", shapedirs, betas)
-    rest_joints = np.asarray(model.J_regressor, np.float64) @ rest
-    means = {} if model.flat_hand_mean else {"hand_mean_left": np.asarray(model.hand_mean_left),
-                                            "hand_mean_right": np.asarray(model.hand_mean_right)}
-    poses = full_pose(params, **means)
-    save_animated_glb(path, rest_vertices=rest, faces=np.asarray(model.faces), rest_joints=rest_joints,
-                      parents=np.asarray(model.parents), weights=np.asarray(model.weights), poses=poses,
-                      transl=params["transl"], fps=fps)
-
-
-def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, glb: bool = False,
-                  calibration: bool = True, extra_files: dict | None = None) -> list[Path]:
-    """Write DIR/fit.npz, DIR/amass.npz, DIR/calibration.json (the cameras used) and optionally DIR/fit.glb.
-
-    All files are first written to temporary names and renamed only once every one of them is complete, so a
-    failure leaves earlier outputs untouched. ``extra_files`` maps more file names to writers ``f(path)``.
-    """
-    import contextlib
-
-    import numpy as np
-
-    from smplx_jax.io import atomic_write, save_amass, save_cameras, save_fit
-
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: is a file; expected a folder")
-    out.mkdir(parents=True, exist_ok=True)
-    params = fit_params(result)
-    means = {} if model.flat_hand_mean else {"hand_mean_left": np.asarray(model.hand_mean_left),
-                                            "hand_mean_right": np.asarray(model.hand_mean_right)}
-    writers = {
-        "fit.npz": lambda path: save_fit(
-            path, params=params, joints=result.joints, reprojection_error_px=result.reprojection_error_px,
-            camera_names=result.camera_names, fps=result.fps, model_name=result.model_name,
-            model_sha256=result.model_sha256,
-            extra={"interpolated": np.asarray(result.interpolated, bool), "swapped": np.asarray(result.swapped, bool),
-                   "frame_index": frame_start + np.arange(result.num_frames)}),
-        "amass.npz": lambda path: save_amass(path, params=params, gender=GENDER, fps=result.fps, **means),
-        **(extra_files or {}),
-    }
-    if calibration:
-        writers["calibration.json"] = lambda path: save_cameras(cameras, path)
-    if glb:
-        writers["fit.glb"] = lambda path: write_glb(path, model, params, result.fps)
-    with contextlib.ExitStack() as stack:
-        for name, writer in writers.items():
-            writer(stack.enter_context(atomic_write(out / name)))
-    return [out / name for name in writers]
-
-
-def summary(result, seconds: float, *, parts: str) -> str:
-    """Lines describing a fit: frames, reprojection error per view, speed, repaired swaps, interpolated frames."""
-    import numpy as np
-
-    error = np.asarray(result.reprojection_error_px, np.float64)
-    names = result.camera_names
-    lines = [f"fitted {result.num_frames} frames x {len(names)} views ({parts}) with {result.model_name} in "
-             f"{seconds:.1f} s: {result.num_frames / seconds:.1f} frames/s (JIT compilation included)"]
-    per_view = [f"{name} {np.nanmean(error[:, c]):.1f}" if np.isfinite(error[:, c]).any() else f"{name} n/a"
-                for c, name in enumerate(names)]
-    overall = np.nanmean(error) if np.isfinite(error).any() else float("nan")
-    lines.append(f"reprojection error, body keypoints, mean px: {'  '.join(per_view)}  (all {overall:.1f})")
-    swapped = np.asarray(result.swapped)
-    repaired = [f"{name} {int(swapped[c].sum())} frames" for c, name in enumerate(names) if swapped[c].any()]
-    lines.append(f"left/right swaps repaired: {', '.join(repaired) if repaired else 'none'}")
-    interpolated = np.flatnonzero(np.asarray(result.interpolated))
-    shown = ", ".join(str(f) for f in interpolated[:10]) + (" ..." if len(interpolated) > 10 else "")
-    lines.append(f"interpolated frames (torso not seen by two views): "
-                 f"{f'{len(interpolated)} ({shown})' if len(interpolated) else 'none'}")
-    return "\n".join(lines)
-
-
-def parts_text(config) -> str:
-    return ", ".join(["body"] + (["hands"] if config.fit_hands else []) + (["face"] if config.fit_face else []))
-
-
 def run(args: argparse.Namespace) -> int:
     import smplx_jax
+    from smplx_jax.cli._pipeline import check_out_dir, fit_and_write, load_inputs, report
 
     config = fit_config(args)
-    if args.out.exists() and not args.out.is_dir():
-        raise ValueError(f"--out {args.out}: is a file; expected a folder")
-    cameras, keypoints, start = load_inputs(args)
+    cameras, keypoints, start = load_inputs(args.calib, args.keypoints, frames=args.frames, cameras=args.cameras,
+                                            by_order=args.by_order)
+    check_out_dir(args.out)
     model = smplx_jax.load_model(args.model)
-    result, seconds = run_fit(model, as_dtype(cameras, model.dtype), keypoints, config, quiet=args.quiet)
-    written = write_outputs(args.out, result, model, cameras, frame_start=start, glb=args.glb)
-    print(summary(result, seconds, parts=parts_text(config)))
-    print("wrote " + ", ".join(str(path) for path in written))
+    report(fit_and_write(model, cameras, keypoints, config, args.out, frame_start=start, glb=args.glb,
+                         quiet=args.quiet), config)
     return 0

@@ -74,8 +74,8 @@ def _check_pairing(cameras, names: list[str], by_order: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     import smplx_jax
     from smplx_jax.cli import _render as render
-    from smplx_jax.cli._fit import (as_dtype, fit_cameras, fit_config, parts_text,
-                                    run_fit, summary, write_outputs)
+    from smplx_jax.cli._fit import fit_config
+    from smplx_jax.cli._pipeline import check_out_dir, fit_and_write, fit_cameras, report
     from smplx_jax.detect import parse_frame_range
     from smplx_jax.io import load_cameras
 
@@ -89,24 +89,19 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--videos: camera names {repeated} repeat; expected one video per camera")
     if len(names) < 2:
         raise ValueError(f"--videos: {len(names)} video given; expected at least two views")
-    if args.out.exists() and not args.out.is_dir():
-        raise ValueError(f"--out {args.out}: is a file; expected a folder")
     frames = parse_frame_range(args.frames)
     cameras = load_cameras(args.calib)
     _check_pairing(cameras, names, args.by_order)
+    check_out_dir(args.out)
 
-    args.out.mkdir(parents=True, exist_ok=True)
     keypoints = detect_cached(list(args.videos), args.out, frames=frames, quiet=args.quiet, command="run",
                               workers=args.workers)
     cameras = fit_cameras(cameras, keypoints, by_order=args.by_order, command="run")
     model = smplx_jax.load_model(args.model)
-    cameras = as_dtype(cameras, model.dtype)
-    result, seconds = run_fit(model, cameras, keypoints, config, quiet=args.quiet)
     start = frames[0] or 0
-    written = write_outputs(args.out, result, model, cameras, frame_start=start, glb=args.glb)
-    print(summary(result, seconds, parts=parts_text(config)))
-    written.insert(0, args.out / "keypoints.npz")
-    print("wrote " + ", ".join(str(path) for path in written))
+    fitted = fit_and_write(model, cameras, keypoints, config, args.out, frame_start=start, glb=args.glb,
+                           quiet=args.quiet)
+    report(fitted, config, before=(args.out / "keypoints.npz",))
     if args.no_video:
         return 0
     argv = ["--fit", str(args.out / "fit.npz"), "--calib", str(args.out / "calibration.json"),

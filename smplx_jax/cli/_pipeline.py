@@ -1,0 +1,299 @@
+"""The one load -> fit -> write pipeline that `fit`, `run` and both demos share.
+
+`check_out_dir` before anything slow, `load_inputs` (calibration + keypoints, paired, frames and cameras selected),
+`fit_and_write` (the fit with a progress line, then every output written atomically), `summary` for the terminal.
+The commands parse their options and call these; none of them repeats a step.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from collections.abc import Callable
+from typing import Any
+
+UNIFORM_SCALE_TOLERANCE = 0.02
+"""A keypoint image size is taken for the calibration image scaled uniformly (and letterboxed) when its width and
+height ratios to the calibration's differ by less than this fraction; the cameras are then rescaled to it."""
+GENDER = "neutral"
+"""Gender written to amass.npz (the bundled model and the usual SMPL-X fits are gender-neutral)."""
+FIT_STAGES = {"start": "stage 1/2: body against the triangulated skeleton",
+              "joint": "stage 2/2: all parts against the 2D detections"}
+"""The stages that `smplx_jax.fit` reports progress for, in order, and how the progress line names them."""
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Inputs
+
+
+def check_out_dir(out: Path, *, option: str = "--out") -> None:
+    """Create the output folder and check that files can be written in it, before any slow work.
+
+    Raises ValueError naming the option when ``out`` (or a folder above it) is a file, or when it cannot be
+    created or written to.
+    """
+    for parent in (out, *out.parents):
+        if parent.exists():
+            if not parent.is_dir():
+                where = "is a file" if parent == out else f"lies under {parent}, which is a file"
+                raise ValueError(f"{option} {out}: {where}; expected a folder")
+            break
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        descriptor, probe = tempfile.mkstemp(dir=out, prefix=".smplx-jax-write-check-")
+        os.close(descriptor)
+        os.unlink(probe)
+    except OSError as error:
+        raise ValueError(f"{option} {out}: cannot write there ({error.strerror or error}); expected a writable "
+                         "folder") from None
+
+
+def select_cameras(cameras, keypoints, text: str | None, *, source: Path):
+    """(cameras, keypoints) restricted to the comma-separated camera names ``text`` (None: all)."""
+    if text is None:
+        return cameras, keypoints
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise ValueError(f"--cameras {text!r}: expected comma-separated camera names")
+    missing = [name for name in names if name not in keypoints.camera_names]
+    if missing:
+        raise ValueError(f"--cameras: {missing} not in the keypoint file {source}, which has "
+                         f"{list(keypoints.camera_names)}")
+    return cameras.select(names), keypoints.select_cameras(names)
+
+
+def load_inputs(calib: Path, keypoints_path: Path, *, frames: str | None = None, cameras: str | None = None,
+                by_order: bool = False, command: str = "fit"):
+    """(cameras, keypoints, first frame) for a fit: loaded, paired, the frames (``"A:B"``) and cameras selected."""
+    from smplx_jax.io import load_cameras, load_keypoints
+
+    calibration = load_cameras(calib)
+    keypoints = load_keypoints(keypoints_path)
+    start, stop = parse_frames(frames, keypoints.num_frames)
+    calibration = fit_cameras(calibration, keypoints, by_order=by_order, command=command)
+    calibration, keypoints = select_cameras(calibration, keypoints, cameras, source=keypoints_path)
+    return calibration, keypoints.select_frames(start, stop), start
+
+
+def parse_frames(text: str | None, num_frames: int) -> tuple[int, int]:
+    """``"A:B"`` (either end optional) -> (start, stop) within ``num_frames``; ValueError naming the range."""
+    if text is None:
+        return 0, num_frames
+    parts = text.split(":")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        start = int(parts[0]) if parts[0].strip() else 0
+        stop = int(parts[1]) if parts[1].strip() else num_frames
+    except ValueError:
+        raise ValueError(f"--frames {text}: expected A:B with whole numbers, e.g. 0:100 (either end optional)") \
+            from None
+    if not 0 <= start < stop <= num_frames:
+        raise ValueError(f"--frames {text}: the keypoints have {num_frames} frames (0..{num_frames - 1}); expected "
+                         f"A:B with 0 <= A < B <= {num_frames}")
+    return start, stop
+
+
+def fit_cameras(cameras, keypoints, *, by_order: bool, command: str):
+    """The calibration's cameras paired with the keypoint cameras (by name or by order), rescaled to the keypoints'
+    image sizes where those are the calibration images scaled uniformly; mismatches are warned about on stderr."""
+    import numpy as np
+
+    from smplx_jax.io import match_cameras, rescale_cameras
+
+    cameras = match_cameras(cameras, keypoints, by_order=by_order)
+    sizes = np.asarray(keypoints.image_size, np.float64)
+    calibrated = np.asarray(cameras.image_size, np.float64)
+    ratio = sizes / calibrated
+    uniform = np.abs(ratio[:, 0] - ratio[:, 1]) <= UNIFORM_SCALE_TOLERANCE * ratio.max(axis=1)
+    differs = np.any(sizes != calibrated, axis=1)
+    if not differs.any():
+        return cameras
+    for c in np.flatnonzero(differs):
+        name = cameras.names[c]
+        (w, h), (cw, ch) = sizes[c].astype(int), calibrated[c].astype(int)
+        if uniform[c]:
+            print(f"smplx-jax {command}: warning: camera {name!r}: keypoints are {w}×{h}, its calibration "
+                  f"{cw}×{ch}; rescaled the camera by {min(ratio[c]):.6g} (letterboxed, centred)", file=sys.stderr)
+        else:
+            print(f"smplx-jax {command}: warning: camera {name!r}: keypoints are {w}×{h}, its calibration "
+                  f"{cw}×{ch}, not a uniform scale; the calibration is used as it is (rotated or cropped video?)",
+                  file=sys.stderr)
+    target = np.where((differs & uniform)[:, None], sizes, calibrated)
+    return rescale_cameras(cameras, target)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Fitting
+
+
+def run_fit(model, cameras, keypoints, config, *, quiet: bool = False, label: str = "fit"):
+    """`smplx_jax.fit` with a progress line (frames of the current stage); returns (FitResult, seconds)."""
+    from smplx_jax import fit
+    from smplx_jax._progress import Progress
+
+    num_frames, stages = keypoints.num_frames, list(FIT_STAGES)
+    progress = Progress(len(stages) * num_frames, label, unit="frames", quiet=quiet, ticker=True)
+    progress.set(0, status="preparing: swap repair, triangulation, start shape (the first run compiles)")
+    seen: list[str] = []
+
+    def report(stage: str, done: int, total: int) -> None:
+        if stage not in seen:
+            seen.append(stage)
+        index = min(seen.index(stage), len(stages) - 1)  # the stages in the order the fitter reports them
+        status = FIT_STAGES[stages[index]] if stage in FIT_STAGES or len(seen) <= len(stages) else stage
+        progress.set(index * num_frames + round(num_frames * done / max(total, 1)), status=status)
+
+    began = time.perf_counter()
+    try:
+        result = fit(model, cameras, keypoints, config, progress=report)
+    except BaseException:
+        progress.close(status="stopped")
+        raise
+    seconds = time.perf_counter() - began
+    progress.close(status=f"done in {seconds:.1f} s")
+    return result, seconds
+
+
+def as_dtype(cameras, dtype):
+    """The cameras with float arrays of ``dtype`` (the model's), so that every run of the fitter sees one dtype."""
+    import jax.numpy as jnp
+
+    from smplx_jax import Cameras
+
+    return Cameras(cameras.names, cameras.image_size, *(jnp.asarray(getattr(cameras, name), dtype)
+                                                        for name in ("K", "dist", "R", "t")))
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Outputs
+
+
+def fit_params(result) -> dict:
+    """The fit's BodyParams fields as numpy (leading F; ``betas (B,)`` shared)."""
+    import numpy as np
+
+    params = {name: np.asarray(value) for name, value in result.params.as_dict().items()}
+    params["betas"] = np.asarray(result.betas)
+    return params
+
+
+def write_glb(path: Path, model, params: dict, fps: float) -> None:
+    """An animated skinned GLB of the fit (rest mesh of the fitted shape, poses as joint rotations)."""
+    import numpy as np
+
+    from smplx_jax.io import full_pose, save_animated_glb
+
+    betas = params["betas"]
+    shapedirs = np.asarray(model.shapedirs, np.float64)
+    # vck,k->vc: shape blend offsets of the fitted betas
+    rest = np.asarray(model.v_template, np.float64) + np.einsum("vck,k->vc", shapedirs, betas)
+    rest_joints = np.asarray(model.J_regressor, np.float64) @ rest
+    means = {} if model.flat_hand_mean else {"hand_mean_left": np.asarray(model.hand_mean_left),
+                                            "hand_mean_right": np.asarray(model.hand_mean_right)}
+    poses = full_pose(params, **means)
+    save_animated_glb(path, rest_vertices=rest, faces=np.asarray(model.faces), rest_joints=rest_joints,
+                      parents=np.asarray(model.parents), weights=np.asarray(model.weights), poses=poses,
+                      transl=params["transl"], fps=fps)
+
+
+def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, glb: bool = False,
+                  calibration: bool = True, extra_files: dict | None = None) -> list[Path]:
+    """Write DIR/fit.npz, DIR/amass.npz, DIR/calibration.json (the cameras used) and optionally DIR/fit.glb.
+
+    All files are first written to temporary names and renamed only once every one of them is complete, so a
+    failure leaves earlier outputs untouched. ``extra_files`` maps more file names to writers ``f(path)``.
+    """
+    import contextlib
+
+    import numpy as np
+
+    from smplx_jax.io import atomic_write, save_amass, save_cameras, save_fit
+
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: is a file; expected a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    params = fit_params(result)
+    means = {} if model.flat_hand_mean else {"hand_mean_left": np.asarray(model.hand_mean_left),
+                                            "hand_mean_right": np.asarray(model.hand_mean_right)}
+    writers = {
+        "fit.npz": lambda path: save_fit(
+            path, params=params, joints=result.joints, reprojection_error_px=result.reprojection_error_px,
+            camera_names=result.camera_names, fps=result.fps, model_name=result.model_name,
+            model_sha256=result.model_sha256,
+            extra={"interpolated": np.asarray(result.interpolated, bool), "swapped": np.asarray(result.swapped, bool),
+                   "frame_index": frame_start + np.arange(result.num_frames)}),
+        "amass.npz": lambda path: save_amass(path, params=params, gender=GENDER, fps=result.fps, **means),
+        **(extra_files or {}),
+    }
+    if calibration:
+        writers["calibration.json"] = lambda path: save_cameras(cameras, path)
+    if glb:
+        writers["fit.glb"] = lambda path: write_glb(path, model, params, result.fps)
+    with contextlib.ExitStack() as stack:
+        for name, writer in writers.items():
+            writer(stack.enter_context(atomic_write(out / name)))
+    return [out / name for name in writers]
+
+
+def summary(result, seconds: float, *, parts: str) -> str:
+    """Lines describing a fit: frames, reprojection error per view, speed, repaired swaps, interpolated frames."""
+    import numpy as np
+
+    error = np.asarray(result.reprojection_error_px, np.float64)
+    names = result.camera_names
+    lines = [f"fitted {result.num_frames} frames x {len(names)} views ({parts}) with {result.model_name} in "
+             f"{seconds:.1f} s: {result.num_frames / seconds:.1f} frames/s (JIT compilation included)"]
+    per_view = [f"{name} {np.nanmean(error[:, c]):.1f}" if np.isfinite(error[:, c]).any() else f"{name} n/a"
+                for c, name in enumerate(names)]
+    overall = np.nanmean(error) if np.isfinite(error).any() else float("nan")
+    lines.append(f"reprojection error, body keypoints, mean px: {'  '.join(per_view)}  (all {overall:.1f})")
+    swapped = np.asarray(result.swapped)
+    repaired = [f"{name} {int(swapped[c].sum())} frames" for c, name in enumerate(names) if swapped[c].any()]
+    lines.append(f"left/right swaps repaired: {', '.join(repaired) if repaired else 'none'}")
+    interpolated = np.flatnonzero(np.asarray(result.interpolated))
+    shown = ", ".join(str(f) for f in interpolated[:10]) + (" ..." if len(interpolated) > 10 else "")
+    lines.append(f"interpolated frames (torso not seen by two views): "
+                 f"{f'{len(interpolated)} ({shown})' if len(interpolated) else 'none'}")
+    return "\n".join(lines)
+
+
+def parts_text(config) -> str:
+    return ", ".join(["body"] + (["hands"] if config.fit_hands else []) + (["face"] if config.fit_face else []))
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# The whole step
+
+
+@dataclass(frozen=True)
+class FitRun:
+    """A finished fit and its files: ``result`` (FitResult), ``seconds`` (wall time of the fit, compilation
+    included), ``written`` (the paths written, in order)."""
+
+    result: Any
+    seconds: float
+    written: list[Path]
+
+
+def fit_and_write(model, cameras, keypoints, config, out: Path, *, frame_start: int = 0, glb: bool = False,
+                  calibration: bool = True, quiet: bool = False,
+                  extra_files: dict[str, Callable[[Path], None]] | None = None) -> FitRun:
+    """Fit ``keypoints`` seen by ``cameras`` with ``model`` and ``config`` (progress on stderr), then write
+    DIR/fit.npz, amass.npz, calibration.json (unless ``calibration=False``), fit.glb (``glb``) and ``extra_files``,
+    all atomically. ``out`` should have passed `check_out_dir` first."""
+    cameras = as_dtype(cameras, model.dtype)
+    result, seconds = run_fit(model, cameras, keypoints, config, quiet=quiet)
+    written = write_outputs(out, result, model, cameras, frame_start=frame_start, glb=glb, calibration=calibration,
+                            extra_files=extra_files)
+    return FitRun(result, seconds, written)
+
+
+def report(run: FitRun, config, *, before: tuple[Path, ...] = (), after: tuple[Path, ...] = ()) -> None:
+    """Print the fit's summary and the files written (``before`` and ``after`` the fit's own)."""
+    print(summary(run.result, run.seconds, parts=parts_text(config)))
+    print("wrote " + ", ".join(str(path) for path in [*before, *run.written, *after]))
