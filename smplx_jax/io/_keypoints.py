@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from smplx_jax.io._atomic import atomic_write
-from smplx_jax.io._npz import read_npz
+from smplx_jax.io._npz import numeric_array, read_npz, string_array
 from smplx_jax.landmarks import PART_NAMES, Keypoints
 
 FILE_KEYS = ("camera_names", "fps", "image_size", *PART_NAMES)
@@ -39,6 +39,13 @@ def load_keypoints(path) -> Keypoints:
     missing = [key for key in FILE_KEYS if key not in data]
     if missing:
         raise ValueError(f"{path}: missing keys {missing}; found {sorted(data)}, expected {list(FILE_KEYS)}")
+    for key in (*PART_NAMES, "image_size"):
+        numeric_array(path, key, data[key])
+    numeric_array(path, "fps", data["fps"], ndim=0)
+    if string_array(path, "camera_names", data["camera_names"], ndim=1).size == 0:
+        raise ValueError(f"{path}: camera_names: no cameras found; expected at least one")
+    if data["body"].ndim == 4 and data["body"].shape[1] == 0:
+        raise ValueError(f"{path}: body: shape {data['body'].shape} found, no frames; expected at least one")
     # The file's arrays as they are (camera_names and fps too): the Keypoints constructor validates and converts each.
     fields: dict[str, Any] = {key: data[key] for key in FILE_KEYS}
     try:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from smplx_jax.io._atomic import atomic_write
-from smplx_jax.io._npz import read_npz
+from smplx_jax.io._npz import numeric_array, read_npz, string_array
 
 FIT_FORMAT = "smplx-jax fit 1"
 NUM_JOINTS_OUT = 127  # 55 kinematic + 21 vertex joints + 51 face landmarks
@@ -88,11 +88,32 @@ def load_fit(path) -> dict:
     missing = [key for key in required if key not in data]
     if missing:
         raise ValueError(f"{path}: missing keys {missing}; expected a smplx-jax fit file with {list(required)}")
-    params, _ = check_params({name: data[name] for name in PARAM_NAMES}, source=str(path))
+    params, num_frames = check_params({name: data[name] for name in PARAM_NAMES}, source=str(path))
+    _check_fit_arrays(path, data, num_frames)
     return {"params": params, "joints": data["joints"], "reprojection_error_px": data["reprojection_error_px"],
             "camera_names": tuple(str(n) for n in data["camera_names"]), "fps": float(data["fps"]),
             "model_name": str(data["model_name"]), "model_sha256": str(data["model_sha256"]),
             "extra": {key[len(EXTRA_PREFIX):]: value for key, value in data.items() if key.startswith(EXTRA_PREFIX)}}
+
+
+def _check_fit_arrays(path, data: dict, num_frames: int) -> None:
+    """ValueError naming the file and key unless joints, errors, names, fps and provenance have their documented
+    types and shapes (F from the parameters)."""
+    names = string_array(path, "camera_names", data["camera_names"], ndim=1)
+    for key in ("model_name", "model_sha256"):
+        string_array(path, key, data[key], ndim=0)
+    fps = float(numeric_array(path, "fps", data["fps"], ndim=0))
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"{path}: fps: {fps} found, expected a positive frame rate")
+    expected = {"joints": (num_frames, NUM_JOINTS_OUT, 3), "reprojection_error_px": (num_frames, names.size)}
+    for key, shape in expected.items():
+        array = numeric_array(path, key, data[key])
+        if array.shape != shape:
+            raise ValueError(f"{path}: {key}: shape {array.shape} found, expected {shape} (F = {num_frames} frames, "
+                             f"C = {names.size} cameras)")
+    if not np.all(np.isfinite(data["joints"])):
+        raise ValueError(f"{path}: joints: {int(np.sum(~np.isfinite(data['joints'])))} non-finite values; expected "
+                         f"finite positions (metres)")
 
 
 def full_pose(params: dict, *, hand_mean_left=None, hand_mean_right=None) -> np.ndarray:
@@ -116,24 +137,61 @@ def full_pose(params: dict, *, hand_mean_left=None, hand_mean_right=None) -> np.
     return np.concatenate([arrays["global_orient"][:, None], arrays["body_pose"], *single, *hands], axis=1)
 
 
-def save_amass(path, *, params: dict, gender: str, fps: float, hand_mean_left=None, hand_mean_right=None) -> None:
+AMASS_POSE_SLICES = {"root_orient": slice(0, 3), "pose_body": slice(3, 66), "pose_jaw": slice(66, 69),
+                     "pose_eye": slice(69, 75), "pose_hand": slice(75, 165)}
+"""AMASS's SMPL-X per-part keys as column ranges of `poses (F, 165)` (the AMASS / human_body_prior layout)."""
+OPEN_MODEL_FAMILY = "smplx-jax open model"
+"""`model_family` of a fit made with the bundled open body model (SMPL-X's joints and pose parameters, its own mesh
+of 13,380 vertices and shape space: betas and expression mean nothing to an official SMPL-X file)."""
+SMPLX_FAMILY = "smplx"
+
+
+def _bundled_model_sha256() -> str:
+    import hashlib
+
+    from smplx_jax.model import bundled_model_path
+
+    path = bundled_model_path()
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else ""
+
+
+def save_amass(path, *, params: dict, gender: str, fps: float, hand_mean_left=None, hand_mean_right=None,
+               model_name: str | None = None, model_sha256: str | None = None) -> None:
     """Write an AMASS-style SMPL-X `.npz` (atomically) for the SMPL-X Blender add-on and AMASS tools.
 
     Keys: `poses (F, 165)` = global_orient, body 21×3, jaw, leye, reye, left hand 15×3, right hand 15×3 (absolute
-    rotations, see `full_pose`), `trans (F, 3)`, `betas (B,)`, `expression (F, E)`, `gender`,
-    `mocap_framerate` and `mocap_frame_rate` (both spellings are in use), `surface_model_type` = "smplx".
+    rotations, see `full_pose`), the same columns per part as AMASS splits them (`root_orient (F, 3)`,
+    `pose_body (F, 63)`, `pose_jaw (F, 3)`, `pose_eye (F, 6)`, `pose_hand (F, 90)`), `trans (F, 3)`, `betas (B,)`,
+    `num_betas ()`, `expression (F, E)`, `gender`, `mocap_framerate` and `mocap_frame_rate` (both spellings are in
+    use), `mocap_time_length ()` = F / fps seconds, `surface_model_type` = "smplx", and, when `model_name` /
+    `model_sha256` are given (the fit's), `model_name`, `model_sha256` and `model_family`: "smplx" for an SMPL-X
+    file, "smplx-jax open model" when the hash is the bundled open model's (same joints and pose parameters, another
+    mesh and shape space).
     """
     if gender not in GENDERS:
         raise ValueError(f"gender: {gender!r} found, expected one of {list(GENDERS)}")
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps: {fps} found, expected a positive frame rate")
+    if model_sha256 is not None and not (len(model_sha256) == 64 and all(c in "0123456789abcdef" for c in model_sha256)):
+        raise ValueError(f"model_sha256: {model_sha256!r} found, expected 64 lowercase hexadecimal digits")
     poses = full_pose(params, hand_mean_left=hand_mean_left, hand_mean_right=hand_mean_right)
     arrays, num_frames = check_params(params)
+    poses = poses.reshape(num_frames, -1)
+    parts = {key: poses[:, columns] for key, columns in AMASS_POSE_SLICES.items()}
+    provenance = {}
+    if model_name is not None:
+        provenance["model_name"] = np.array(str(model_name))
+    if model_sha256 is not None:
+        provenance["model_sha256"] = np.array(model_sha256)
+        family = OPEN_MODEL_FAMILY if model_sha256 == _bundled_model_sha256() else SMPLX_FAMILY
+        provenance["model_family"] = np.array(family)
     with atomic_write(path) as temp:
         with open(temp, "wb") as handle:
-            np.savez(handle, poses=poses.reshape(num_frames, -1), trans=arrays["transl"], betas=arrays["betas"],
-                     expression=arrays["expression"], gender=np.array(gender), mocap_framerate=np.float64(fps),
-                     mocap_frame_rate=np.float64(fps), surface_model_type=np.array("smplx"))
+            np.savez(handle, poses=poses, **parts, trans=arrays["transl"], betas=arrays["betas"],
+                     num_betas=np.int64(arrays["betas"].shape[0]), expression=arrays["expression"],
+                     gender=np.array(gender), mocap_framerate=np.float64(fps), mocap_frame_rate=np.float64(fps),
+                     mocap_time_length=np.float64(num_frames / fps), surface_model_type=np.array("smplx"),
+                     **provenance)
 
 
 def save_mesh(path, vertices, faces) -> None:
