@@ -7,7 +7,9 @@ metres, `reprojection_error_px (F, C)` (NaN where a view saw nothing), `camera_n
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -172,26 +174,26 @@ def save_amass(path, *, params: dict, gender: str, fps: float, hand_mean_left=No
         raise ValueError(f"gender: {gender!r} found, expected one of {list(GENDERS)}")
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps: {fps} found, expected a positive frame rate")
-    if model_sha256 is not None and not (len(model_sha256) == 64 and all(c in "0123456789abcdef" for c in model_sha256)):
+    if model_sha256 is not None and not re.fullmatch(r"[0-9a-f]{64}", model_sha256):
         raise ValueError(f"model_sha256: {model_sha256!r} found, expected 64 lowercase hexadecimal digits")
     poses = full_pose(params, hand_mean_left=hand_mean_left, hand_mean_right=hand_mean_right)
     arrays, num_frames = check_params(params)
     poses = poses.reshape(num_frames, -1)
-    parts = {key: poses[:, columns] for key, columns in AMASS_POSE_SLICES.items()}
-    provenance = {}
+    keys: dict[str, Any] = {"poses": poses}
+    keys.update({key: poses[:, columns] for key, columns in AMASS_POSE_SLICES.items()})
+    keys.update(trans=arrays["transl"], betas=arrays["betas"], num_betas=np.int64(arrays["betas"].shape[0]),
+                expression=arrays["expression"], gender=np.array(gender), mocap_framerate=np.float64(fps),
+                mocap_frame_rate=np.float64(fps), mocap_time_length=np.float64(num_frames / fps),
+                surface_model_type=np.array("smplx"))
     if model_name is not None:
-        provenance["model_name"] = np.array(str(model_name))
+        keys["model_name"] = np.array(str(model_name))
     if model_sha256 is not None:
-        provenance["model_sha256"] = np.array(model_sha256)
-        family = OPEN_MODEL_FAMILY if model_sha256 == _bundled_model_sha256() else SMPLX_FAMILY
-        provenance["model_family"] = np.array(family)
+        keys["model_sha256"] = np.array(model_sha256)
+        keys["model_family"] = np.array(OPEN_MODEL_FAMILY if model_sha256 == _bundled_model_sha256()
+                                        else SMPLX_FAMILY)
     with atomic_write(path) as temp:
         with open(temp, "wb") as handle:
-            np.savez(handle, poses=poses, **parts, trans=arrays["transl"], betas=arrays["betas"],
-                     num_betas=np.int64(arrays["betas"].shape[0]), expression=arrays["expression"],
-                     gender=np.array(gender), mocap_framerate=np.float64(fps), mocap_frame_rate=np.float64(fps),
-                     mocap_time_length=np.float64(num_frames / fps), surface_model_type=np.array("smplx"),
-                     **provenance)
+            np.savez(handle, **keys)
 
 
 def save_mesh(path, vertices, faces) -> None:
