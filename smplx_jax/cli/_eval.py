@@ -13,6 +13,9 @@ HELP = "Compare a fit with ground truth: MPJPE, PA-MPJPE, PVE, acceleration erro
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fit", required=True, type=Path, help="fit .npz with joints (F,127,3), optionally vertices")
     parser.add_argument("--gt", required=True, type=Path, help="ground truth .npz with joints (F,J,3) in metres")
+    parser.add_argument("--gt-units", choices=("m", "mm"), default="m",
+                        help="units of the ground truth's joints and vertices (default m; mm is converted); a body "
+                             "whose size is implausible in these units is refused")
     parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the metrics as JSON")
     parser.add_argument("--fps", type=float, default=None, help="frame rate (default: the fit's or gt's 'fps')")
     parser.add_argument("--model", default=None,
@@ -20,18 +23,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load_arrays(path: Path, role: str) -> dict:
-    import numpy as np
+    from smplx_jax.io._npz import numeric_array, read_npz
 
     if not path.exists():
         raise FileNotFoundError(f"{role} file {path} does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {key: data[key] for key in data.files}
-    except (OSError, ValueError) as error:
-        raise ValueError(f"{role} file {path} is not a readable .npz archive ({error})") from None
+    arrays = read_npz(path)
     if "joints" not in arrays:
         raise ValueError(f"{role} file {path} has no 'joints' array (keys found: {sorted(arrays)}); expected (F,J,3)")
+    for key in ("joints", "vertices", "fps"):
+        if key in arrays:
+            numeric_array(path, key, arrays[key], ndim=0 if key == "fps" else 3)
     return arrays
+
+
+def check_json_path(path: Path) -> None:
+    """Before any work: `--json` must name a file in an existing folder."""
+    if path.is_dir():
+        raise IsADirectoryError(f"--json {path}: is a directory; expected a file name")
+    if not path.parent.is_dir():
+        what = "is a file" if path.parent.exists() else "does not exist"
+        raise FileNotFoundError(f"--json {path}: folder {path.parent} {what}; expected an existing folder")
 
 
 def _fit_vertices(args: argparse.Namespace, fit: dict, gt: dict):
@@ -67,12 +78,21 @@ def _to_json(value):
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from smplx_jax.evaluation import evaluate, format_table
+    from smplx_jax.evaluation import check_finite, evaluate, format_table, ground_truth_in_metres
 
-    if args.json is not None and not args.json.parent.is_dir():
-        raise FileNotFoundError(f"--json {args.json}: folder {args.json.parent} does not exist; create it first")
+    if args.json is not None:
+        check_json_path(args.json)
     fit = _load_arrays(args.fit, "fit")
     gt = _load_arrays(args.gt, "ground-truth")
+    for key in ("joints", "vertices"):
+        if key in fit:
+            fit[key] = check_finite(fit[key], source=str(args.fit), field=key)
+    gt["joints"], vertices = ground_truth_in_metres(gt["joints"], gt.get("vertices"), units=args.gt_units,
+                                                    source=str(args.gt))
+    if vertices is not None:
+        gt["vertices"] = vertices
+    if args.gt_units != "m":
+        print(f"ground truth {args.gt}: converted from {args.gt_units} to metres")
     fit_vertices = _fit_vertices(args, fit, gt)
     fps = args.fps
     for source in (fit, gt):
