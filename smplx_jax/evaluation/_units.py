@@ -24,7 +24,7 @@ def body_extent(joints: np.ndarray) -> float:
     """Median over frames of the diagonal of the box around the finite kinematic joints of (F, J, 3); NaN if no
     frame has `MIN_EXTENT_JOINTS` finite joints."""
     body = np.asarray(joints, dtype=np.float64)[:, :tables.NUM_JOINTS]
-    finite: np.ndarray = np.isfinite(body).all(axis=-1)  # (F, J)
+    finite = np.asarray(np.isfinite(body).all(axis=-1))  # (F, J)
     frames: np.ndarray = finite.sum(axis=1) >= MIN_EXTENT_JOINTS
     if not frames.any():
         return float("nan")
