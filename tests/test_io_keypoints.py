@@ -61,7 +61,7 @@ def set_value(index, value):
     ({"body": np.zeros((3, 5, 33, 3), np.float32)}, r"body: 3 cameras found, expected 2"),
     ({"left_hand": np.zeros((2, 4, 21, 3), np.float32)}, r"left_hand: 4 frames found, expected 5 as in body"),
     ({"face": np.zeros((2, 5, 468, 3), np.float32)}, r"face: shape \(2, 5, 468, 3\) found, expected \(C, F, 478, 3\)"),
-    (bad("body", set_value((0, 0, 0, 0), np.nan)), r"body: 1 non-finite values"),
+    (bad("body", set_value((0, 0, 0, 0), np.inf)), r"body: 1 infinite values"),
     (bad("right_hand", set_value((0, 0, 0, 2), 1.5)), r"right_hand: confidence in \[.*, 1.5\] found, expected"),
     ({"camera_names": ("a", "a")}, r"duplicate camera names \['a'\]"),
     ({"fps": 0.0}, r"fps: 0.0 found, expected a positive"),

@@ -106,8 +106,8 @@ def qualisys_text(cameras: Cameras, source="cameras") -> str:
     for c, name in enumerate(cameras.names):
         K = np.asarray(cameras.K[c], dtype=np.float64)
         if K[0, 1] != 0:
-            raise ValueError(f"{source}: camera {name!r} field 'K': skew {float(K[0, 1])!r} found, expected 0 (Qualisys "
-                             f"calibrations have no skew)")
+            raise ValueError(f"{source}: camera {name!r} field 'K': skew {float(K[0, 1])!r} found, expected 0 "
+                             f"(Qualisys calibrations have no skew)")
         R = np.asarray(cameras.R[c], dtype=np.float64)
         dist = np.asarray(cameras.dist[c], dtype=np.float64)
         width, height = (int(v) for v in np.asarray(cameras.image_size[c]))

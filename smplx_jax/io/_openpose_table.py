@@ -1,10 +1,17 @@
-"""OpenPose (BODY_25 + hands + face 70) -> MediaPipe Holistic landmark correspondences.
+"""OpenPose-style keypoint layouts (BODY_25 + hands + face 70, HALPE_26, COCO-17, COCO-WholeBody-133) -> MediaPipe
+Holistic landmark correspondences.
 
-Sources: OpenPose's output doc (doc/02_output.md: BODY_25, hand and face keypoint orders), MediaPipe's Pose (33),
-Hand (21) and Face Mesh (468 + 10 iris) landmark definitions, and the widely used iBUG-68 -> Face Mesh index list.
-"Left"/"right" are the subject's own in both tools.
+Sources: OpenPose's output doc (doc/02_output.md: BODY_25, hand and face keypoint orders), the HALPE full-body and
+COCO-WholeBody keypoint definitions (as used by RTMPose / mmpose and Pose2Sim's `skeletons.py`), MediaPipe's Pose
+(33), Hand (21) and Face Mesh (468 + 10 iris) landmark definitions, and the widely used iBUG-68 -> Face Mesh index
+list. "Left"/"right" are the subject's own in all of them.
 
-Body (MediaPipe Pose index <- OpenPose source):
+HALPE_26, COCO-17 and COCO-WholeBody-133 (`LAYOUTS` at the end) map by keypoint name: nose, eyes, ears, shoulders,
+elbows, wrists, hips, knees and ankles to the MediaPipe landmark of the same name; heels to heels and big toes to
+foot index where the layout has them; COCO-WholeBody's iBUG-68 face block and hands like OpenPose's face and hands.
+The full table, per layout: docs/formats.md.
+
+Body (MediaPipe Pose index <- OpenPose BODY_25 source):
 
 | MediaPipe pose | name              | OpenPose source            |
 |---------------:|-------------------|----------------------------|
@@ -41,6 +48,12 @@ matches them (SMPL-X's own landmark set leaves the contour out for the same reas
 gets confidence 0.
 """
 
+import dataclasses
+
+NUM_BODY25 = 25
+NUM_OPENPOSE_HAND = 21
+NUM_OPENPOSE_FACE = 70
+
 BODY_FROM_BODY25 = {0: 0, 2: 16, 5: 15, 7: 18, 8: 17, 11: 5, 12: 2, 13: 6, 14: 3, 15: 7, 16: 4, 23: 12, 24: 9,
                     25: 13, 26: 10, 27: 14, 28: 11, 29: 21, 30: 24, 31: 19, 32: 22}
 """MediaPipe Pose index -> OpenPose BODY_25 index."""
@@ -63,6 +76,51 @@ FACE_FROM_IBUG68 = {
 }
 """OpenPose face-70 index -> MediaPipe Face Mesh index (the jaw contour 0-16 is left out on purpose)."""
 
-NUM_BODY25 = 25
-NUM_OPENPOSE_HAND = 21
-NUM_OPENPOSE_FACE = 70
+
+NUM_IBUG = 68
+"""Points of an iBUG-68 face block (COCO-WholeBody's face; OpenPose's face is these 68 + 2 pupils)."""
+
+HALPE26_NAMES = ("nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
+                 "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
+                 "right_knee", "left_ankle", "right_ankle", "head", "neck", "hip", "left_big_toe", "right_big_toe",
+                 "left_small_toe", "right_small_toe", "left_heel", "right_heel")
+"""HALPE_26 keypoint order (0-16 are COCO-17's)."""
+
+BODY_FROM_COCO17 = {0: 0, 2: 1, 5: 2, 7: 3, 8: 4, 11: 5, 12: 6, 13: 7, 14: 8, 15: 9, 16: 10, 23: 11, 24: 12,
+                    25: 13, 26: 14, 27: 15, 28: 16}
+"""MediaPipe Pose index -> COCO-17 index (nose, eyes, ears, shoulders, elbows, wrists, hips, knees, ankles)."""
+BODY_FROM_HALPE26 = {**BODY_FROM_COCO17, 29: 24, 30: 25, 31: 20, 32: 21}
+"""MediaPipe Pose index -> HALPE_26 index: COCO-17's, plus heels 24 / 25 and big toes 20 / 21 as foot index.
+HALPE's head 17, neck 18, hip 19 and small toes 22 / 23 have no MediaPipe counterpart."""
+BODY_FROM_COCO133 = {**BODY_FROM_COCO17, 29: 19, 30: 22, 31: 17, 32: 20}
+"""MediaPipe Pose index -> COCO-WholeBody index: COCO-17's, plus heels 19 / 22 and big toes 17 / 20 (small toes
+18 / 21 dropped)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class KeypointLayout:
+    """Where one OpenPose-style layout's `pose_keypoints_2d` keeps each Holistic part."""
+
+    name: str
+    """The layout's name as Pose2Sim spells it (BODY_25, HALPE_26, COCO_17, COCO_133)."""
+    num_keypoints: int
+    """Keypoints in `pose_keypoints_2d` (x, y, confidence each)."""
+    body: dict[int, int]
+    """MediaPipe Pose index -> index in `pose_keypoints_2d`."""
+    face_start: int | None = None
+    """First index of an iBUG-68 face block inside `pose_keypoints_2d` (None: the face, if any, comes from
+    `face_keypoints_2d`)."""
+    left_hand_start: int | None = None
+    """First of the 21 left-hand keypoints inside `pose_keypoints_2d` (None: from `hand_left_keypoints_2d`)."""
+    right_hand_start: int | None = None
+    """First of the 21 right-hand keypoints inside `pose_keypoints_2d` (None: from `hand_right_keypoints_2d`)."""
+
+
+LAYOUTS = {
+    "body25": KeypointLayout("BODY_25", NUM_BODY25, BODY_FROM_BODY25),
+    "halpe26": KeypointLayout("HALPE_26", 26, BODY_FROM_HALPE26),
+    "coco17": KeypointLayout("COCO_17", 17, BODY_FROM_COCO17),
+    "coco133": KeypointLayout("COCO_133", 133, BODY_FROM_COCO133, face_start=23, left_hand_start=91,
+                              right_hand_start=112),
+}
+"""The layouts `load_openpose` reads, by the name its `layout` argument takes; told apart by their keypoint counts."""

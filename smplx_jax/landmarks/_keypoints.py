@@ -2,7 +2,8 @@
 `smplx_jax.io`).
 
 Per part, `(C, F, K, 3)` float32: x and y in pixels of the original video, then confidence in [0, 1]; a missing
-detection is (0, 0, 0). Left and right are the subject's own.
+detection is (0, 0, 0). NaN anywhere in a landmark also marks a miss and is stored as (0, 0, 0). Left and right are
+the subject's own.
 """
 
 from __future__ import annotations
@@ -61,9 +62,12 @@ class Keypoints:
                 num_frames = array.shape[1]
             elif array.shape[1] != num_frames:
                 raise ValueError(f"{part}: {array.shape[1]} frames found, expected {num_frames} as in body")
+            missed = np.any(np.isnan(array), axis=-1)
+            if missed.any():  # NaN marks a missed landmark (Pose2Sim, Anipose): the same as (0, 0, 0)
+                array = np.where(missed[..., None], 0.0, array)
             if not np.all(np.isfinite(array)):
-                raise ValueError(f"{part}: {int(np.sum(~np.isfinite(array)))} non-finite values; expected finite "
-                                 f"numbers (mark a missing landmark with x = y = confidence = 0)")
+                raise ValueError(f"{part}: {int(np.sum(~np.isfinite(array)))} infinite values; expected finite "
+                                 f"numbers (mark a missing landmark with x = y = confidence = 0, or NaN)")
             confidence = array[..., 2]
             if np.any(confidence < 0) or np.any(confidence > 1):
                 raise ValueError(f"{part}: confidence in [{confidence.min():.3g}, {confidence.max():.3g}] found, "
