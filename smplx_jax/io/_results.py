@@ -158,7 +158,7 @@ def _bundled_model_sha256() -> str:
 
 
 def save_amass(path, *, params: dict, gender: str, fps: float, hand_mean_left=None, hand_mean_right=None,
-               model_name: str | None = None, model_sha256: str | None = None) -> None:
+               model_name=None, model_sha256=None) -> None:
     """Write an AMASS-style SMPL-X `.npz` (atomically) for the SMPL-X Blender add-on and AMASS tools.
 
     Keys: `poses (F, 165)` = global_orient, body 21×3, jaw, leye, reye, left hand 15×3, right hand 15×3 (absolute
@@ -166,7 +166,7 @@ def save_amass(path, *, params: dict, gender: str, fps: float, hand_mean_left=No
     `pose_body (F, 63)`, `pose_jaw (F, 3)`, `pose_eye (F, 6)`, `pose_hand (F, 90)`), `trans (F, 3)`, `betas (B,)`,
     `num_betas ()`, `expression (F, E)`, `gender`, `mocap_framerate` and `mocap_frame_rate` (both spellings are in
     use), `mocap_time_length ()` = F / fps seconds, `surface_model_type` = "smplx", and, when `model_name` /
-    `model_sha256` are given (the fit's), `model_name`, `model_sha256` and `model_family`: "smplx" for an SMPL-X
+    `model_sha256` (str, the fit's `FitResult.model_name` / `model_sha256`) are given, `model_name`, `model_sha256` and `model_family`: "smplx" for an SMPL-X
     file, "smplx-jax open model" when the hash is the bundled open model's (same joints and pose parameters, another
     mesh and shape space).
     """
@@ -174,7 +174,8 @@ def save_amass(path, *, params: dict, gender: str, fps: float, hand_mean_left=No
         raise ValueError(f"gender: {gender!r} found, expected one of {list(GENDERS)}")
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps: {fps} found, expected a positive frame rate")
-    if model_sha256 is not None and not re.fullmatch(r"[0-9a-f]{64}", model_sha256):
+    if model_sha256 is not None and not (isinstance(model_sha256, str)
+                                         and re.fullmatch(r"[0-9a-f]{64}", model_sha256)):
         raise ValueError(f"model_sha256: {model_sha256!r} found, expected 64 lowercase hexadecimal digits")
     poses = full_pose(params, hand_mean_left=hand_mean_left, hand_mean_right=hand_mean_right)
     arrays, num_frames = check_params(params)
