@@ -46,6 +46,15 @@ NUM_SKIN_VERTICES = 13380  # vertices 0..13379 are the closed body skin; the res
 NUM_JOINTS = 55
 NUM_SHAPE = 32  # shape components shipped (PCA, unit variance)
 NUM_EXPRESSION = 10  # expression components shipped (PCA of the Face Units pack, unit variance)
+# The `smplx` package reads an SMPL-X file's shapedirs as 300 shape then 100 expression columns when it has at least
+# 400 (else 10 + 10): the file pads each block with zero columns to that layout, and says how many columns carry data.
+SMPLX_SHAPE_COLUMNS = 300
+SMPLX_EXPRESSION_COLUMNS = 100
+VERTEX_JOINT_NAMES = ("nose", "reye", "leye", "rear", "lear", "LBigToe", "LSmallToe", "LHeel", "RBigToe",
+                      "RSmallToe", "RHeel", "lthumb", "lindex", "lmiddle", "lring", "lpinky", "rthumb", "rindex",
+                      "rmiddle", "rring", "rpinky")
+"""The 21 vertex joints in the order of `extra_vertex_ids`: smplx 0.1.28's VertexJointSelector order and its
+`vertex_ids` keys, so that `VertexJointSelector(vertex_ids=dict(zip(names, ids)))` picks this model's vertices."""
 NUM_TRAIN = 1200
 NUM_TEST = 300
 SEED = 20250613
@@ -914,7 +923,6 @@ def build(wheel: Path, out_npz: Path, out_json: Path, log=print) -> dict:
         "v_template": v_template.astype(np.float32),
         "f": faces,
         "shapedirs": np.concatenate([shapedirs, exprdirs.transpose(1, 2, 0)], 2).astype(np.float32),
-        "shape_space_dim": np.array(NUM_SHAPE, np.int64),
         "posedirs": np.zeros((NUM_SKIN_VERTICES, 3, 486), np.float32),
         "J_regressor": regressor.astype(np.float32),
         "weights": rig.weights.astype(np.float32),
@@ -930,7 +938,7 @@ def build(wheel: Path, out_npz: Path, out_json: Path, log=print) -> dict:
         "extra_vertex_ids": extra_vertex_ids(v_template, rig.weights, rest_joints, emb),
     }
     out_npz.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out_npz, **model)
+    np.savez_compressed(out_npz, **smplx_package_layout(model, NUM_SHAPE))
     table = {
         "model": out_npz.name,
         "source": ("open SMPL-X-layout model built by tools/build_open_model.py from the CC0 MakeHuman assets of "
@@ -1052,7 +1060,7 @@ def draw_pictures(npz: Path, table_path: Path, out_dir: Path, log=print):
     out_dir.mkdir(parents=True, exist_ok=True)
     faces = m["f"]
     zero = np.zeros((NUM_JOINTS, 3))
-    v, jt = pose_model(m, np.zeros(NUM_SHAPE), zero)
+    v, jt = pose_model(m, np.zeros(int(m.get("num_shape_components", NUM_SHAPE))), zero)
     red, blue, green = (0, 0, 230), (220, 80, 0), (0, 170, 0)
     # 1. rest pose, front and side, joints (front: all 127 output joints; side: the 55)
     front, _ = render(v, faces, size=(900, 900), points=[(jt[55:76], green, 4), (jt[:55], red, 5)])
@@ -1102,6 +1110,41 @@ def draw_pictures(npz: Path, table_path: Path, out_dir: Path, log=print):
     log(f"wrote pictures to {out_dir}")
 
 
+def smplx_package_layout(model: dict, num_shape: int) -> dict:
+    """The model dict with `shapedirs (V, 3, num_shape + E)` laid out as the `smplx` package reads an SMPL-X file.
+
+    Columns 0..num_shape-1 shape, zeros to 300, then the E expression columns, zeros to 400; `shape_space_dim` = 300
+    (where expression starts), `num_shape_components` / `num_expression_components` (how many columns carry data:
+    smplx_jax's loader refuses to use more) and `extra_vertex_names` (the keys of smplx's `vertex_ids` for
+    `extra_vertex_ids`). A model already in this layout is returned unchanged.
+    """
+    if "num_shape_components" in model:
+        return dict(model)
+    dirs = model["shapedirs"]
+    num_vertices, _, total = dirs.shape
+    num_expression = total - num_shape
+    padded = np.zeros((num_vertices, 3, SMPLX_SHAPE_COLUMNS + SMPLX_EXPRESSION_COLUMNS), dirs.dtype)
+    padded[:, :, :num_shape] = dirs[:, :, :num_shape]
+    padded[:, :, SMPLX_SHAPE_COLUMNS:SMPLX_SHAPE_COLUMNS + num_expression] = dirs[:, :, num_shape:]
+    out = {key: value for key, value in model.items() if key != "shape_space_dim"}
+    out.update(shapedirs=padded, shape_space_dim=np.array(SMPLX_SHAPE_COLUMNS, np.int64),
+               num_shape_components=np.array(num_shape, np.int64),
+               num_expression_components=np.array(num_expression, np.int64),
+               extra_vertex_names=np.array(VERTEX_JOINT_NAMES))
+    return out
+
+
+def relayout(npz: Path, log=print) -> None:
+    """Rewrite a model file built before the smplx package layout (shape_space_dim = 32, 42 columns) in it."""
+    with np.load(npz) as f:
+        model = {key: f[key] for key in f.files}
+    if "num_shape_components" in model:
+        log(f"{npz}: already in the smplx package layout")
+        return
+    np.savez_compressed(npz, **smplx_package_layout(model, int(model["shape_space_dim"])))
+    log(f"{npz}: shapedirs padded to {SMPLX_SHAPE_COLUMNS} + {SMPLX_EXPRESSION_COLUMNS} columns")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--wheel", type=Path, default=DEFAULT_WHEEL, help="anny-0.6.2-py3-none-any.whl")
@@ -1110,7 +1153,12 @@ def main(argv=None) -> int:
     p.add_argument("--metrics", type=Path, default=None, help="write the measured figures as JSON here")
     p.add_argument("--pictures", action="store_true", help="also draw docs/open_model/*.png")
     p.add_argument("--pictures-only", action="store_true", help="only draw the pictures from an existing build")
+    p.add_argument("--relayout", action="store_true",
+                   help="only bring an existing --out file built before the smplx package layout into it")
     args = p.parse_args(argv)
+    if args.relayout:
+        relayout(args.out)
+        return 0
     if not args.pictures_only:
         if not args.wheel.is_file():
             raise FileNotFoundError(f"{args.wheel}: not found; run `pip download anny==0.6.2 --no-deps -d /tmp/anny`")

@@ -31,7 +31,7 @@ def _available_commands() -> dict[str, ModuleType]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; returns the exit code (0 success, 2 bad input, 130 interrupted)."""
+    """Run the CLI; returns the exit code (0 success, 2 bad input, 130 interrupted, 143 stopped by SIGTERM)."""
     available = _available_commands()
     parser = _build_parser(available)
     args = parser.parse_args(argv)
@@ -40,6 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as error:
         print(f"smplx-jax {args.command}: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"smplx-jax {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as error:  # Ctrl-C, or SIGTERM where a command turns it into a KeyboardInterrupt
+        detail = f" ({error})" if str(error) else ""
+        print(f"smplx-jax {args.command}: interrupted{detail}", file=sys.stderr)
+        return int(getattr(error, "exit_code", 130))

@@ -178,6 +178,16 @@ def _split_shape_space(data: dict, total: int, path: Path) -> int:
     )
 
 
+def _components_used(data: dict, key: str, columns: int, path: Path) -> int:
+    """How many of a block's ``columns`` carry data: ``data[key]`` when the file has it (the rest are zero padding)."""
+    if key not in data:
+        return columns
+    used = int(np.asarray(data[key]))
+    if not 0 <= used <= columns:
+        raise ValueError(f"{path}: '{key}' is {used}, expected 0..{columns} (the columns of its shapedirs block)")
+    return used
+
+
 def _parents_from_kintree(kintree: np.ndarray, path: Path) -> tuple[int, ...]:
     parents = kintree[0].astype(np.int64)
     parents[parents >= 2**31] = -1
@@ -272,11 +282,14 @@ def load_model(
 
     shape_dim = _split_shape_space(data, shapedirs_all.shape[-1], path)
     expression_dim = shapedirs_all.shape[-1] - shape_dim
-    if not 0 <= num_betas <= shape_dim:
-        raise ValueError(f"{path}: asked for num_betas={num_betas}, but the file has {shape_dim} shape components")
-    if not 0 <= num_expression <= expression_dim:
+    # a file padded with zero columns to the smplx package's 300 + 100 layout says how many carry data
+    shape_used = _components_used(data, "num_shape_components", shape_dim, path)
+    expression_used = _components_used(data, "num_expression_components", expression_dim, path)
+    if not 0 <= num_betas <= shape_used:
+        raise ValueError(f"{path}: asked for num_betas={num_betas}, but the file has {shape_used} shape components")
+    if not 0 <= num_expression <= expression_used:
         raise ValueError(
-            f"{path}: asked for num_expression={num_expression}, but the file has {expression_dim} expression components"
+            f"{path}: asked for num_expression={num_expression}, but the file has {expression_used} expression components"
         )
     if use_pca and not 1 <= num_pca_comps <= NUM_HAND_POSE:
         raise ValueError(f"num_pca_comps={num_pca_comps}: expected 1..{NUM_HAND_POSE} PCA components per hand")
