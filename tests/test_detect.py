@@ -3,6 +3,7 @@ a few frames of the shared real sequence (skipped only when MediaPipe is not ins
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import signal
@@ -119,6 +120,25 @@ def test_resume_state_keeps_matching_chunks_only(tmp_path):
     assert _resume.resume_point(folder, 0, 8)[0] == 4
     _resume.prepare_view(folder, {**meta, "rotation": 90})  # other settings: started again
     assert _resume.resume_point(folder, 0, 8) == (0, None)
+
+
+def test_a_short_chunk_before_the_end_is_detected_again(tmp_path):
+    """Chunks stay on the grid start + k n: the short last chunk of an earlier, shorter range is not resumed from
+    (an uninterrupted run would have started a new chunk, and MediaPipe's tracking, elsewhere)."""
+    folder = _resume.view_dir(tmp_path / "k.npz", 0, "cam")
+    _resume.prepare_view(folder, {"video": "a.mp4"})
+    for first, count in ((0, 3), (3, 3), (6, 2)):  # chunk size 3; the run before asked for frames 0..7
+        arrays = {part: np.zeros((count, size, 3), np.float32) for part, size in _subject_sizes().items()}
+        _resume.save_chunk(folder, first, arrays, np.array([1.0, 2, 3, 4, first]))
+    assert _resume.finished_chunks(folder, 0, 8, 3) == [(0, 3), (3, 3), (6, 2)]  # ends at stop: complete
+    assert _resume.finished_chunks(folder, 0, 7, 3) == [(0, 3), (3, 3), (6, 1)]  # cut at stop: still on the grid
+    assert _resume.resume_point(folder, 0, 12, 3)[0] == 6  # frames 6..8 are one chunk in an uninterrupted run
+    assert _resume.resume_point(folder, 0, 12, 3)[1][4] == 3  # with the track saved after frames 3..5
+    assert _resume.resume_point(folder, 0, 12)[0] == 8  # without a chunk size: any whole chunk counts
+
+
+def _subject_sizes():
+    return {"body": 33, "left_hand": 21, "right_hand": 21, "face": 478}
 
 
 def test_missing_mediapipe_says_how_to_install(monkeypatch):
@@ -300,3 +320,136 @@ def test_interrupted_run_resumes(tmp_path):
         first = int(path.stem.split("-")[1])
         np.testing.assert_array_equal(summary.keypoints.body[camera, first], body[0])
     assert (summary.keypoints.body[..., 2] > 0.5).sum(-1).min() >= 20
+
+
+# --- workers end with the parent; SIGTERM; resumed equals uninterrupted -----------------------------------------------
+
+LONG_VIDEO_FRAMES = 3000
+"""Blank frames: MediaPipe finds no one (about 30 ms a frame here), so a run lasts long enough to be stopped."""
+WORKERS_GONE_S = 10.0
+"""Seconds within which the workers of a killed run must have ended."""
+
+
+def process_state(pid: int) -> str | None:
+    """The state letter of a process from /proc (None when it does not exist; 'Z' for a zombie)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return None
+
+
+def child_pids(pid: int) -> set[int]:
+    children = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            children.add(int(stat.parent.name))
+    return children
+
+
+def running(pids) -> set[int]:
+    return {pid for pid in pids if process_state(pid) not in (None, "Z")}
+
+
+def start_long_detection(tmp_path):
+    """`smplx-jax detect` on two long blank videos in its own session; returns (process, out, workers)."""
+    videos = []
+    for index in (1, 2):
+        writer = cv2.VideoWriter(str(tmp_path / f"v{index}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (64, 48))
+        for _ in range(LONG_VIDEO_FRAMES):
+            writer.write(np.full((48, 64, 3), 40, dtype=np.uint8))
+        writer.release()
+        videos.append(str(tmp_path / f"v{index}.avi"))
+    out = tmp_path / "keypoints.npz"
+    process = subprocess.Popen([sys.executable, "-m", "smplx_jax.cli", "detect", *videos, "--out", str(out),
+                                "--workers", "2", "--quiet"], cwd=ROOT, start_new_session=True,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and process.poll() is None:
+        if all(any(folder.glob("chunk-*.npz")) for folder in _resume.partial_dir(out).glob("*-v*")) \
+                and len(list(_resume.partial_dir(out).glob("*-v*"))) == 2:
+            break
+        time.sleep(0.1)
+    assert process.poll() is None, process.communicate()[1]
+    workers = {pid for pid in child_pids(process.pid) if "smplx_jax" in Path(f"/proc/{pid}/cmdline").read_text()
+               or "multiprocessing" in Path(f"/proc/{pid}/cmdline").read_text()}
+    assert len(workers) >= 2, f"expected two workers, found {workers}"
+    return process, out, workers
+
+
+def wait_gone(pids, seconds: float) -> set[int]:
+    deadline = time.monotonic() + seconds
+    while running(pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return running(pids)
+
+
+@needs_mediapipe
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads processes from /proc (Linux)")
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGTERM])
+def test_workers_end_with_their_parent(tmp_path, signum):
+    """SIGKILL or SIGTERM to the main process only (not its group): its workers end at once and write no more
+    chunks; SIGTERM also ends the command with one line, exit code 143 and the finished chunks kept."""
+    process, out, workers = start_long_detection(tmp_path)
+    try:
+        os.kill(process.pid, signum)
+        _, stderr = process.communicate(timeout=60)
+        code = process.returncode
+        left = wait_gone(workers, WORKERS_GONE_S)
+        assert not left, f"workers {left} still run {WORKERS_GONE_S} s after the parent got signal {signum}"
+        chunks = sorted(_resume.partial_dir(out).glob("*/chunk-*.npz"))
+        time.sleep(1.0)
+        assert sorted(_resume.partial_dir(out).glob("*/chunk-*.npz")) == chunks, "chunks written after the end"
+        assert chunks and not out.exists()
+        if signum == signal.SIGTERM:
+            assert code == 143, stderr
+            lines = [line for line in stderr.splitlines() if line.strip()]
+            assert len(lines) == 1 and "Traceback" not in stderr, stderr
+            assert "interrupted (stopped by SIGTERM; the finished chunks are kept in" in lines[0], lines[0]
+        else:
+            assert code == -signal.SIGKILL
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+        for pid in running(workers):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+
+
+@needs_mediapipe
+@needs_sequence
+def test_resumed_detection_equals_an_uninterrupted_one(tmp_path):
+    """Killed (SIGKILL, with its workers) after its first chunk and run again, a detection equals an uninterrupted
+    one bit for bit: every chunk starts MediaPipe's tracking afresh, in both runs."""
+    from smplx_jax.detect import detect_videos
+    from smplx_jax.landmarks import PART_NAMES
+
+    videos, frames, chunk = [str(VIDEOS[2])], 6, 2
+    clean = detect_videos(videos, tmp_path / "clean.npz", frames=(0, frames), workers=1, chunk_frames=chunk,
+                          show_progress=False)
+    out = tmp_path / "resumed.npz"
+    script = textwrap.dedent(f"""
+        from smplx_jax.detect import detect_videos
+        if __name__ == "__main__":
+            detect_videos({videos!r}, {str(out)!r}, frames=(0, {frames}), workers=1, chunk_frames={chunk},
+                          show_progress=False)
+    """)
+    (tmp_path / "killed.py").write_text(script)
+    process = subprocess.Popen([sys.executable, str(tmp_path / "killed.py")], cwd=ROOT, start_new_session=True)
+    view = _resume.view_dir(out, 0, "cam03")
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not any(view.glob("chunk-*.npz")) and process.poll() is None:
+        time.sleep(0.02)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait(timeout=60)
+    kept = len(list(view.glob("chunk-*.npz")))
+    assert 1 <= kept < frames // chunk and not out.exists(), f"{kept} chunks kept"
+    resumed = detect_videos(videos, out, frames=(0, frames), workers=1, chunk_frames=chunk, show_progress=False)
+    assert resumed.frames_detected == frames - kept * chunk
+    assert (clean.keypoints.body[..., 2] > 0.5).sum(-1).min() >= 20  # the subject was found: a real comparison
+    for part in PART_NAMES:
+        np.testing.assert_array_equal(getattr(resumed.keypoints, part), getattr(clean.keypoints, part),
+                                      err_msg=f"{part}: resumed detection differs from the uninterrupted one")

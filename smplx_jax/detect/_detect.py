@@ -4,16 +4,27 @@ Each view runs in its own process (spawned, so no JAX state is forked), with two
 consecutive frames and a single-image one for choosing and re-finding the main subject (`_subject`). Results go to
 resume chunks (`_resume`) as they are made; the keypoint file is assembled and written atomically at the end, and the
 resume folder is then removed.
+
+Every chunk starts with new Holistic graphs and the subject track read back from its saved state, in a first run and
+in a resumed one alike, so a resumed detection equals an uninterrupted one bit for bit (MediaPipe's tracking state
+cannot be saved). Workers end with their parent however it ends (on Linux the kernel sends them SIGKILL,
+`PR_SET_PDEATHSIG`; elsewhere, and as a fallback, a watchdog thread polls the parent's id); SIGTERM to the parent
+stops the workers and raises `Terminated`, keeping the finished chunks.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import dataclasses
 import functools
 import multiprocessing
 import os
 import queue as queue_module
 import shutil
+import signal
+import sys
+import threading
 import time
 import traceback
 from collections.abc import Sequence
@@ -33,7 +44,19 @@ if TYPE_CHECKING:
     from smplx_jax.landmarks import Keypoints
 
 CHUNK_FRAMES = 25
-"""Frames per resume chunk: an interrupted run loses at most this many frames per view."""
+"""Frames per resume chunk: an interrupted run loses at most this many frames per view. Each chunk starts MediaPipe's
+tracking afresh (module docstring)."""
+PARENT_POLL_S = 0.5
+"""How often a worker's watchdog checks that its parent still runs, seconds."""
+PR_SET_PDEATHSIG = 1
+"""Linux prctl option: the signal the kernel sends a process when its parent ends (linux/prctl.h)."""
+
+
+class Terminated(KeyboardInterrupt):
+    """Detection stopped by SIGTERM; the workers are stopped and the finished chunks kept for the next run."""
+
+    exit_code = 128 + signal.SIGTERM
+    """The shell's code for a process ended by SIGTERM (143)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,38 +117,42 @@ def _empty_chunk(count: int) -> dict[str, np.ndarray]:
 
 
 def _detect_view(job: _ViewJob) -> int:
-    """Worker: detect frames of one view from its resume point to `stop`; returns the number of frames detected."""
+    """Worker: detect frames of one view from its resume point to `stop`; returns the number of frames detected.
+
+    Chunks lie on the grid `start + k * chunk_frames`; each starts with new Holistic graphs and the track read back
+    from its saved state, so that where a run was interrupted does not change any result.
+    """
     from ._holistic import HolisticDetector
 
-    first, state = _resume.resume_point(job.folder, job.start, job.stop)
+    first, state = _resume.resume_point(job.folder, job.start, job.stop, job.chunk_frames)
     if first >= job.stop:
         return 0
-    tracker = SubjectTracker() if state is None else SubjectTracker.from_state(state)
+    track = SubjectTracker().state() if state is None else state
     detector = functools.partial(HolisticDetector, model_complexity=job.settings.model_complexity,
                                  min_detection_confidence=job.settings.min_detection_confidence,
                                  min_tracking_confidence=job.settings.min_tracking_confidence)
-    tracking = detector(tracking=True)
-    single = detector(tracking=False)
-    try:
-        chunk_first, chunk = first, _empty_chunk(min(job.chunk_frames, job.stop - first))
-        for index, frame in enumerate(_video.read_frames(job.video, first, job.stop), start=first):
-            image = _video.rotate_image(frame, job.rotation)
-            person: Landmarks | None = tracker.step(image, tracking, single)
-            row = index - chunk_first
-            if person is not None:
-                detector_size = (image.shape[1], image.shape[0])
-                for part in PART_NAMES:
-                    chunk[part][row] = to_original_pixels(getattr(person, part), detector_size, job.video.size,
-                                                          job.rotation)
-            if row + 1 == len(chunk["body"]):
-                _resume.save_chunk(job.folder, chunk_first, chunk, tracker.state())
-                chunk_first = index + 1
-                chunk = _empty_chunk(min(job.chunk_frames, job.stop - chunk_first))
-            if _progress_queue is not None:
-                _progress_queue.put(1)
-    finally:
-        tracking.close()
-        single.close()
+    frames = _video.read_frames(job.video, first, job.stop)
+    for chunk_first in range(first, job.stop, job.chunk_frames):
+        count = min(job.chunk_frames, job.stop - chunk_first)
+        tracker = SubjectTracker.from_state(track)
+        chunk = _empty_chunk(count)
+        tracking, single = detector(tracking=True), detector(tracking=False)
+        try:
+            for row, frame in zip(range(count), frames):
+                image = _video.rotate_image(frame, job.rotation)
+                person: Landmarks | None = tracker.step(image, tracking, single)
+                if person is not None:
+                    detector_size = (image.shape[1], image.shape[0])
+                    for part in PART_NAMES:
+                        chunk[part][row] = to_original_pixels(getattr(person, part), detector_size, job.video.size,
+                                                              job.rotation)
+                if _progress_queue is not None:
+                    _progress_queue.put(1)
+        finally:
+            tracking.close()
+            single.close()
+        track = tracker.state()
+        _resume.save_chunk(job.folder, chunk_first, chunk, track)
     return job.stop - first
 
 
@@ -193,22 +220,29 @@ def detect_videos(
     jobs = []
     for index, (info, rotation) in enumerate(zip(infos, rotations)):
         folder = _resume.view_dir(out, index, info.name)
-        meta = _resume.view_meta(info.path, start=start, rotation=rotation, settings=dataclasses.asdict(settings))
+        meta = _resume.view_meta(info.path, start=start, rotation=rotation,
+                                 settings={**dataclasses.asdict(settings), "chunk_frames": chunk_frames})
         _resume.prepare_view(folder, meta)
         jobs.append(_ViewJob(info, folder, start, stop, rotation, settings, chunk_frames))
-    already = sum(_resume.resume_point(job.folder, start, stop)[0] - start for job in jobs)
-    todo = [job for job in jobs if _resume.resume_point(job.folder, start, stop)[0] < stop]
+    already = sum(_resume.resume_point(job.folder, start, stop, chunk_frames)[0] - start for job in jobs)
+    todo = [job for job in jobs if _resume.resume_point(job.folder, start, stop, chunk_frames)[0] < stop]
 
     total = len(infos) * (stop - start)
     progress = Progress(total, "detect", unit="images", done=already) if show_progress else None
     began, detected = time.perf_counter(), 0
-    if todo:
-        detected = _run_jobs(todo, workers, progress, _resume.partial_dir(out) / "mediapipe.log")
+    try:
+        if todo:
+            with _sigterm_raises(_resume.partial_dir(out)):
+                detected = _run_jobs(todo, workers, progress, _resume.partial_dir(out) / "mediapipe.log")
+    except KeyboardInterrupt:
+        if progress is not None:
+            progress.close(status="stopped")
+        raise
     seconds = time.perf_counter() - began
     if progress is not None:
         progress.close()
 
-    views = [_resume.load_view(job.folder, start, stop) for job in jobs]
+    views = [_resume.load_view(job.folder, start, stop, chunk_frames) for job in jobs]
     keypoints = Keypoints(
         camera_names=tuple(info.name for info in infos),
         fps=float(infos[0].fps),
@@ -220,9 +254,45 @@ def detect_videos(
     return DetectSummary(keypoints=keypoints, frames_detected=detected, seconds=seconds)
 
 
-def _worker_main(index: int, job: _ViewJob, messages, log_path: str) -> None:
+@contextlib.contextmanager
+def _sigterm_raises(partial: Path):
+    """While inside: SIGTERM raises `Terminated` in the main thread (so that the workers are stopped and the
+    command ends with a message), instead of ending the process at once and leaving its workers running."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum, frame):
+        raise Terminated(f"stopped by SIGTERM; the finished chunks are kept in {partial}, and the same command "
+                         f"resumes from them")
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _die_with_parent(parent: int) -> None:
+    """Make this worker end when process `parent` ends, however it ends (SIGKILL included)."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent:  # the parent ended before the kernel was told
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent,), name="parent-watchdog", daemon=True).start()
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)  # the parent is gone (its children were handed to another process): stop at once
+
+
+def _worker_main(index: int, job: _ViewJob, messages, log_path: str, parent: int) -> None:
     """Worker process: run one view, reporting ("frames", i, n), then ("done", i, n) or ("error", i, details)."""
     global _progress_queue
+    _die_with_parent(parent)
     _progress_queue = _ViewMessages(messages, index)
     os.environ.setdefault("GLOG_minloglevel", "2")  # MediaPipe's C++ logging goes to the resume folder's log
     log = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
@@ -262,8 +332,8 @@ def _run_jobs(jobs: list[_ViewJob], workers: int | None, progress, log_path: Pat
         while waiting or running:
             while waiting and len(running) < workers:
                 index, job = waiting.pop(0)
-                process = context.Process(target=_worker_main, args=(index, job, messages, str(log_path)),
-                                          daemon=True)
+                process = context.Process(target=_worker_main,
+                                          args=(index, job, messages, str(log_path), os.getpid()), daemon=True)
                 process.start()
                 running[index] = process
             try:

@@ -3,8 +3,10 @@
 Layout: `<out>.partial/<index>-<camera>/meta.json` (what the chunks were computed from) and
 `chunk-<first frame>.npz` (keys `body`, `left_hand`, `right_hand`, `face` as (n, K, 3) float32 in pixels of the
 original video, and `track`, the subject tracker's state after the chunk). A view whose meta differs from the
-current run (other video file, rotation, model settings or first frame) is started again. Chunks are written
-atomically, so an interrupted run leaves only whole chunks.
+current run (other video file, rotation, model settings, chunk size or first frame) is started again. Chunks are
+written atomically, so an interrupted run leaves only whole chunks. A chunk shorter than the chunk size that ends
+before the frames now asked for (the end of an earlier, shorter range) is detected again, so that chunks always lie
+on the same grid as in an uninterrupted run.
 """
 
 from __future__ import annotations
@@ -57,8 +59,9 @@ def prepare_view(folder: Path, meta: dict) -> None:
     meta_path.write_text(json.dumps(meta, indent=1))
 
 
-def finished_chunks(folder: Path, start: int, stop: int) -> list[tuple[int, int]]:
-    """(first, count) of the chunks covering start.. without gaps, cut at `stop`; later chunks are ignored."""
+def finished_chunks(folder: Path, start: int, stop: int, chunk_frames: int | None = None) -> list[tuple[int, int]]:
+    """(first, count) of the chunks covering start.. without gaps, cut at `stop`; later chunks are ignored, and so
+    is a chunk of fewer than `chunk_frames` frames that ends before `stop` (and all after it)."""
     chunks, frame = [], start
     while frame < stop:
         path = _chunk_path(folder, frame)
@@ -66,15 +69,18 @@ def finished_chunks(folder: Path, start: int, stop: int) -> list[tuple[int, int]
             break
         with np.load(path) as data:
             count = int(data["body"].shape[0])
+        if chunk_frames is not None and count < chunk_frames and frame + count < stop:
+            break
         count = min(count, stop - frame)
         chunks.append((frame, count))
         frame += count
     return chunks
 
 
-def resume_point(folder: Path, start: int, stop: int) -> tuple[int, np.ndarray | None]:
+def resume_point(folder: Path, start: int, stop: int, chunk_frames: int | None = None
+                 ) -> tuple[int, np.ndarray | None]:
     """The first frame still to detect and the tracker state to continue from (None: start a new track)."""
-    chunks = finished_chunks(folder, start, stop)
+    chunks = finished_chunks(folder, start, stop, chunk_frames)
     if not chunks:
         return start, None
     first, count = chunks[-1]
@@ -88,9 +94,9 @@ def save_chunk(folder: Path, first: int, arrays: dict[str, np.ndarray], track: n
         np.savez(file, allow_pickle=True, track=track, **{part: arrays[part].astype(np.float32) for part in PART_NAMES})
 
 
-def load_view(folder: Path, start: int, stop: int) -> dict[str, np.ndarray]:
+def load_view(folder: Path, start: int, stop: int, chunk_frames: int | None = None) -> dict[str, np.ndarray]:
     """All frames start..stop-1 of one view as {part: (F, K, 3)}; raises if a chunk is missing."""
-    chunks = finished_chunks(folder, start, stop)
+    chunks = finished_chunks(folder, start, stop, chunk_frames)
     done = sum(count for _, count in chunks)
     if done != stop - start:
         raise RuntimeError(f"{folder}: chunks cover {done} of frames {start}..{stop - 1}")
