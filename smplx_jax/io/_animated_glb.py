@@ -1,12 +1,16 @@
 """One animated, skinned glTF binary (GLB) of a posed SMPL-X sequence, for Blender and web viewers.
 
-Structure: a `world` node (turning a Z-up world into glTF's Y-up when `up_axis="z"`) holding the mesh node and the
-skeleton of 55 joint nodes. Each joint node's rest translation is its offset from its parent's rest joint (the
+Structure: two scene roots, the skinned mesh node `body` (at the root, as glTF asks of skinned meshes: its own
+transform would be ignored) and a `world` node (turning a Z-up world into glTF's Y-up when `up_axis="z"`) holding the
+skeleton of 55 joint nodes; the skinning carries the mesh with the skeleton's world node. Each joint node's rest translation is its offset from its parent's rest joint (the
 root's is the rest root joint); the animation sets every joint's local rotation per frame (the SMPL-X pose,
 quaternions, linear interpolation) and the root's translation (rest root joint + `transl`). Inverse bind matrices
 are translations by minus the rest joints, so the glTF skinning reproduces SMPL-X's linear blend skinning exactly,
 except for the pose-corrective blend shapes (which glTF cannot express: a few millimetres at bent elbows and knees)
-and the weights beyond the 8 largest per vertex.
+and the weights beyond the 8 largest per vertex. Optional morph targets (the expression directions) are applied
+before skinning, as SMPL-X's blend shapes are, and animated per frame by a `weights` channel on the mesh node (their
+names in the mesh's `extras.targetNames`, which Blender reads as shape-key names). The frame rate and frame count are
+recorded in `asset.extras` and the animation's `extras` (`fps`, `num_frames`); the animation's times are frame / fps.
 """
 
 from __future__ import annotations
@@ -64,7 +68,8 @@ def _check(name: str, array, shape: tuple) -> np.ndarray:
 
 
 def save_animated_glb(path, *, rest_vertices, faces, rest_joints, parents, weights, poses, transl, fps: float,
-                      joint_names=None, up_axis: str = "z", max_influences: int = MAX_INFLUENCES) -> None:
+                      joint_names=None, up_axis: str = "z", max_influences: int = MAX_INFLUENCES,
+                      morph_targets=None, morph_weights=None, morph_names=None) -> None:
     """Write a skinned, animated GLB (atomically).
 
     Args:
@@ -80,6 +85,9 @@ def save_animated_glb(path, *, rest_vertices, faces, rest_joints, parents, weigh
         joint_names: `J` names for the joint nodes (default `joint_<i>`).
         up_axis: "z" if the world is Z-up (converted to glTF's Y-up by the world node), "y" if already Y-up.
         max_influences: most skinning influences kept per vertex (4 or 8).
+        morph_targets: `(T, V, 3)` rest-pose vertex offsets per unit weight (e.g. the expression directions), or None.
+        morph_weights: `(F, T)` weight of each target per frame (e.g. the expression coefficients); with targets.
+        morph_names: `T` target names (default `target_<i>`).
     """
     vertices = _check("rest_vertices", rest_vertices, (None, 3)).astype(np.float32)
     faces = _check("faces", faces, (None, 3))
@@ -105,6 +113,17 @@ def save_animated_glb(path, *, rest_vertices, faces, rest_joints, parents, weigh
         raise ValueError(f"save_animated_glb: fps {fps} and {len(poses)} frames found, expected fps > 0 and "
                          f"at least one frame")
     names = [f"joint_{j}" for j in range(num_joints)] if joint_names is None else [str(n) for n in joint_names]
+    if (morph_targets is None) != (morph_weights is None):
+        raise ValueError("save_animated_glb: morph_targets and morph_weights: one given without the other; expected "
+                         "both or neither")
+    targets = (np.zeros((0, len(vertices), 3)) if morph_targets is None
+               else _check("morph_targets", morph_targets, (None, len(vertices), 3)).astype(np.float32))
+    target_weights = (np.zeros((len(poses), 0)) if morph_weights is None
+                      else _check("morph_weights", morph_weights, (len(poses), len(targets))).astype(np.float32))
+    target_names = ([f"target_{t}" for t in range(len(targets))] if morph_names is None
+                    else [str(n) for n in morph_names])
+    if len(target_names) != len(targets):
+        raise ValueError(f"save_animated_glb: morph_names: {len(target_names)} names found, expected {len(targets)}")
 
     buffer = GltfBuffer()
     attributes = {"POSITION": buffer.add(vertices, target=TARGET_ARRAY, with_bounds=True)}
@@ -113,6 +132,8 @@ def save_animated_glb(path, *, rest_vertices, faces, rest_joints, parents, weigh
         attributes[f"JOINTS_{i}"] = buffer.add(joint_set, target=TARGET_ARRAY)
         attributes[f"WEIGHTS_{i}"] = buffer.add(weight_set, target=TARGET_ARRAY)
     indices = buffer.add(faces.astype(np.uint32).reshape(-1), target=TARGET_ELEMENTS)
+    morph = [{"POSITION": buffer.add(np.ascontiguousarray(target), target=TARGET_ARRAY, with_bounds=True)}
+             for target in targets]
     inverse_bind = np.tile(np.eye(4), (num_joints, 1, 1))
     inverse_bind[:, :3, 3] = -joints
     # glTF matrices are column-major: store the transpose of each row-major matrix
@@ -128,10 +149,10 @@ def save_animated_glb(path, *, rest_vertices, faces, rest_joints, parents, weigh
     for node in joint_nodes:
         if not node["children"]:
             del node["children"]
-    world = {"name": "world", "children": [1, first_joint_node]}
+    world = {"name": "world", "children": [first_joint_node]}
     if up_axis == "z":
         world["rotation"] = Z_UP_TO_Y_UP
-    nodes = [world, {"name": "body", "mesh": 0, "skin": 0}, *joint_nodes]
+    nodes = [{"name": "body", "mesh": 0, "skin": 0}, world, *joint_nodes]
 
     times = buffer.add((np.arange(len(poses)) / fps).astype(np.float32), with_bounds=True)
     rotations = _continuous(quaternions_from_axis_angle(poses)).astype(np.float32)
@@ -142,14 +163,24 @@ def save_animated_glb(path, *, rest_vertices, faces, rest_joints, parents, weigh
     root_positions = (joints[0] + transl).astype(np.float32)
     samplers.append({"input": times, "output": buffer.add(root_positions), "interpolation": "LINEAR"})
     channels.append({"sampler": num_joints, "target": {"node": first_joint_node, "path": "translation"}})
+    if len(targets):  # one scalar per target per frame, frame-major
+        samplers.append({"input": times, "output": buffer.add(target_weights.reshape(-1)), "interpolation": "LINEAR"})
+        channels.append({"sampler": len(samplers) - 1, "target": {"node": 0, "path": "weights"}})
+    primitive: dict = {"attributes": attributes, "indices": indices, "mode": 4}
+    mesh: dict = {"name": "body", "primitives": [primitive]}
+    if len(targets):
+        primitive["targets"] = morph
+        mesh["weights"] = [0.0] * len(targets)
+        mesh["extras"] = {"targetNames": target_names}
+    timing = {"fps": float(fps), "num_frames": len(poses)}
 
     document = {
-        "asset": {"version": "2.0", "generator": "smplx-jax"},
-        "scene": 0, "scenes": [{"nodes": [0]}], "nodes": nodes,
-        "meshes": [{"name": "body", "primitives": [{"attributes": attributes, "indices": indices, "mode": 4}]}],
+        "asset": {"version": "2.0", "generator": "smplx-jax", "extras": timing},
+        "scene": 0, "scenes": [{"nodes": [0, 1]}], "nodes": nodes,
+        "meshes": [mesh],
         "skins": [{"joints": list(range(first_joint_node, first_joint_node + num_joints)),
                    "inverseBindMatrices": inverse_bind_accessor, "skeleton": first_joint_node}],
-        "animations": [{"name": "fit", "samplers": samplers, "channels": channels}],
+        "animations": [{"name": "fit", "samplers": samplers, "channels": channels, "extras": timing}],
         "buffers": [{"byteLength": buffer.size}],
         "bufferViews": buffer.buffer_views, "accessors": buffer.accessors,
     }

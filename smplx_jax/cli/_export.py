@@ -1,0 +1,59 @@
+"""`smplx-jax export`: a fit (fit.npz) written for other tools: BVH, TRC (joints, Holistic landmarks), GLB."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = ("Export a fit (fit.npz) for other tools: --bvh (animation packages), --trc / --trc-landmarks (OpenSim, "
+        "Pose2Sim), --glb (Blender, web viewers).")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("fit", type=Path, metavar="FIT", help="fit.npz from `smplx-jax fit`")
+    parser.add_argument("--model", default=None,
+                        help="the body model the fit was made with (default: the bundled open model; its SHA-256 is "
+                             "checked against the fit's)")
+    parser.add_argument("--bvh", type=Path, default=None, metavar="OUT.bvh",
+                        help="BVH: 55-joint skeleton (fingers included) from the fitted shape, rotations per frame")
+    parser.add_argument("--trc", type=Path, default=None, metavar="OUT.trc",
+                        help="TRC markers of the 55 fitted joints (metres, Y-up, as Pose2Sim writes them)")
+    parser.add_argument("--trc-landmarks", type=Path, default=None, metavar="OUT.trc",
+                        help="TRC markers of the fitted body's 553 MediaPipe Holistic landmarks")
+    parser.add_argument("--glb", type=Path, default=None, metavar="OUT.glb",
+                        help="animated skinned glTF binary with expression morph targets")
+    parser.add_argument("--up", choices=("z", "y"), default="z",
+                        help="the up axis of the fit's world (default z, as the calibrations); BVH, TRC and GLB are "
+                             "written Y-up")
+    parser.add_argument("--units", choices=("m", "cm", "mm"), default="m",
+                        help="units of the BVH (m, cm, mm) and TRC (m, mm) files (default m)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from smplx_jax.io import (load_fit, load_fit_model, save_fit_bvh, save_fit_glb, save_fit_joints_trc,
+                              save_fit_landmarks_trc)
+
+    outputs = {"--bvh": args.bvh, "--trc": args.trc, "--trc-landmarks": args.trc_landmarks, "--glb": args.glb}
+    if all(path is None for path in outputs.values()):
+        raise ValueError(f"nothing to export: give at least one of {', '.join(outputs)}")
+    if args.units == "cm" and (args.trc or args.trc_landmarks):
+        raise ValueError("--units cm: TRC files are in m or mm (OpenSim reads both); pick one of those")
+    fit = load_fit(args.fit)
+    written = []
+    if args.trc:
+        save_fit_joints_trc(args.trc, fit, up_axis=args.up, units=args.units)
+        written.append(args.trc)
+    if args.bvh or args.trc_landmarks or args.glb:
+        model = load_fit_model(fit, args.model)
+        if args.bvh:
+            save_fit_bvh(args.bvh, fit, model, up_axis=args.up, units=args.units)
+            written.append(args.bvh)
+        if args.trc_landmarks:
+            save_fit_landmarks_trc(args.trc_landmarks, fit, model, up_axis=args.up, units=args.units)
+            written.append(args.trc_landmarks)
+        if args.glb:
+            save_fit_glb(args.glb, fit, model, up_axis=args.up)
+            written.append(args.glb)
+    num_frames = fit["joints"].shape[0]
+    print(f"exported {num_frames} frames at {fit['fps']:g} fps: " + ", ".join(str(path) for path in written))
+    return 0
