@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from smplx_jax.viz import draw_keypoints, project_vertices, put_label, rasterize, render_mesh, tile_views
+from smplx_jax.viz import (draw_keypoints, project_vertices, put_label, rasterize, render_mesh, tile_views,
+                           video_codec)
 
 HEIGHT, WIDTH = 120, 160
 K = np.array([[100.0, 0.0, 80.0], [0.0, 100.0, 60.0], [0.0, 0.0, 1.0]])
@@ -283,6 +284,7 @@ def test_render_command_writes_video_and_png(scene, tmp_path):
     out, png = tmp_path / "overlay.mp4", tmp_path / "still.png"
     assert cli.main(_render_args(scene, "--out", str(out), "--png", str(png), "--frame", "2")) == 0
     assert _frame_count(out) == NUM_FRAMES
+    assert video_codec(out) == "h264"  # browsers play H.264; OpenCV's mp4v (MPEG-4 Part 2) they do not
     capture = cv2.VideoCapture(str(out))
     assert (capture.get(cv2.CAP_PROP_FRAME_WIDTH), capture.get(cv2.CAP_PROP_FRAME_HEIGHT)) == (2 * VIDEO_W, VIDEO_H)
     capture.release()
@@ -292,7 +294,7 @@ def test_render_command_writes_video_and_png(scene, tmp_path):
     # The body covers the middle of each view (not the corners, where the labels or nothing are drawn).
     for view in (still[:, :VIDEO_W], still[:, VIDEO_W:]):
         assert np.abs(view[40:80, 70:90].astype(int) - background).max() > 20
-        assert np.abs(view[60:100, 2:10].astype(int) - background).max() <= 8  # mp4v shifts colours a little
+        assert np.abs(view[60:100, 2:10].astype(int) - background).max() <= 8  # lossy coding shifts colours a little
     assert not list(tmp_path.glob(".*tmp*"))  # no temporary files left behind
 
 
@@ -306,7 +308,7 @@ def test_render_command_png_only_wireframe(scene, tmp_path):
 
 
 @pytest.mark.slow  # poses the model: JAX compiles the forward pass
-def test_render_command_pairs_videos_by_order_and_names(scene, tmp_path):
+def test_render_command_pairs_videos_by_order_and_names(scene, tmp_path, capsys):
     import shutil
 
     from smplx_jax import cli
@@ -316,7 +318,10 @@ def test_render_command_pairs_videos_by_order_and_names(scene, tmp_path):
         shutil.copy(source, target)
     args = _render_args(scene, "--png", str(tmp_path / "a.png"))
     args[args.index("--videos") + 1 : args.index("--videos") + 3] = map(str, renamed)
-    assert cli.main(args) == 0
+    assert cli.main(args) == 2  # names that are not the fit's: refused without --by-order, as `fit` does
+    assert "cannot pair 2 videos ['cam0', 'cam1'] with the fit's cameras" in capsys.readouterr().err
+    assert cli.main([*args, "--by-order"]) == 0
+    assert cli.main(_render_args(scene, "--png", str(tmp_path / "b.png"))) == 0  # by name
 
 
 @pytest.mark.parametrize(
@@ -347,7 +352,7 @@ def test_render_command_unpairable_videos(scene, tmp_path, capsys):
     shutil.copy(scene["videos"][0], extra)
     args.insert(args.index("--videos") + 1, str(extra))  # three videos, one not named after a camera
     assert cli.main(args) == 2
-    assert "cannot pair 3 videos ['extra', 'front', 'side'] with cameras" in capsys.readouterr().err
+    assert "cannot pair 3 videos ['extra', 'front', 'side'] with the fit's cameras" in capsys.readouterr().err
     twice = _render_args(scene, "--png", str(tmp_path / "a.png"))
     twice[twice.index("--videos") + 2] = twice[twice.index("--videos") + 1]
     assert cli.main(twice) == 2

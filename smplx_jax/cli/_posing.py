@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import sys
 
 FORWARD_CHUNK = 32
@@ -26,18 +27,14 @@ def load_matching_model(path, params: dict, fit: dict, *, command: str):
     return model
 
 
-def pose_sequence(model, params: dict):
-    """Vertices (F, V, 3) and keypoints to reproject (F, K, 3) in world metres, plus joints (F, 127, 3)."""
+@functools.cache
+def _pose_frames(has_map: bool):
+    """The jitted, frame-vmapped forward pass (one per has_map, so repeated calls reuse its compilations)."""
     import equinox as eqx
     import jax
-    import jax.numpy as jnp
-    import numpy as np
 
     import smplx_jax
-    from smplx_jax.landmarks import find_keypoint_map, mediapipe_landmarks
-
-    num_frames = params["global_orient"].shape[0]
-    has_map = find_keypoint_map(model) is not None
+    from smplx_jax.landmarks import mediapipe_landmarks
 
     def pose(model, params):
         output = smplx_jax.forward(model, params)
@@ -48,7 +45,20 @@ def pose_sequence(model, params: dict):
         return output.vertices, points, output.joints
 
     # The model is an argument, not a closed-over constant (XLA would constant-fold its arrays); vmap over frames.
-    pose_frames = eqx.filter_jit(jax.vmap(pose, in_axes=(None, 0)))
+    return eqx.filter_jit(jax.vmap(pose, in_axes=(None, 0)))
+
+
+def pose_sequence(model, params: dict):
+    """Vertices (F, V, 3) and keypoints to reproject (F, K, 3) in world metres, plus joints (F, 127, 3)."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    import smplx_jax
+    from smplx_jax.landmarks import find_keypoint_map
+
+    num_frames = params["global_orient"].shape[0]
+    has_map = find_keypoint_map(model) is not None
+    pose_frames = _pose_frames(has_map)
 
     vertices, points, joints = [], [], []
     for start in range(0, num_frames, FORWARD_CHUNK):

@@ -1,234 +1,317 @@
-"""`smplx-jax render`: the fitted mesh over each input video, views tiled, as an mp4 and/or a still PNG."""
+"""`smplx-jax render`: the fitted mesh over each input video, views tiled, as an H.264 mp4 and/or a still PNG.
+
+`render_fit` is the whole command as a function with typed arguments (what `smplx-jax run` calls); `run` only
+parses the options.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import os
+import queue
 import sys
-import time
+import threading
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from smplx_jax.landmarks import PART_OFFSETS
+HELP = "Draw the fitted mesh (and detected/reprojected keypoints) over each input video: tiled H.264 mp4 and/or PNG."
 
-HELP = "Draw the fitted mesh (and detected/reprojected keypoints) over each input video: tiled mp4 and/or PNG."
-
-DETECTION_COLOR = (0, 220, 0)  # BGR green: MediaPipe detections
-REPROJECTION_COLOR = (0, 0, 255)  # BGR red: the fitted model's keypoints projected into the view
-DETECTION_THRESHOLD = 0.3
-"""Detections with a lower confidence are not drawn."""
-FACE_START = PART_OFFSETS["face"]
-"""Index of the first face landmark in the stacked body, left hand, right hand, face keypoints."""
 JOINT_MISMATCH_WARN_M = 0.01
 """Warn when the fit's stored joints and the re-posed model's joints differ by more than this (wrong --model)."""
+MAX_WORKERS = 4
+"""Drawing processes at most (default: one per core up to this)."""
+MIN_FRAMES_PER_WORKER = 8
+"""Fewer frames than this per process are drawn in this process (starting a process costs about a second)."""
+READ_AHEAD = 4
+"""Video frames read ahead of the drawing by a background thread."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fit", required=True, type=Path, help="fit .npz from `smplx-jax fit`")
     parser.add_argument("--calib", required=True, type=Path,
-                        help="calibration (JSON, Pose2Sim TOML, EasyMocap, Qualisys)")
+                        help="calibration the fit was made with (JSON, Pose2Sim TOML, EasyMocap, Qualisys)")
     parser.add_argument("--videos", required=True, nargs="+", type=Path, metavar="VIDEO",
-                        help="one video per camera: file names (without suffix) equal to camera names, or in the "
-                             "order of the fit's cameras")
-    parser.add_argument("--out", type=Path, default=None, help="overlay video to write (.mp4)")
+                        help="videos of the fit's cameras: file names (without suffix) equal to the fit's camera "
+                             "names, or with --by-order one per fit camera in the fit's order")
+    parser.add_argument("--by-order", action="store_true",
+                        help="pair the calibration's cameras and the videos with the fit's cameras by position "
+                             "(as `fit --by-order` did), not by name")
+    parser.add_argument("--out", type=Path, default=None, help="overlay video to write (.mp4, H.264)")
     parser.add_argument("--model", default=None, help="SMPL-X model file used for the fit (default: the bundled one)")
     parser.add_argument("--frame", type=int, default=0, help="fit frame for --png (default 0)")
     parser.add_argument("--png", type=Path, default=None, help="also write this frame as a still PNG")
     parser.add_argument("--wireframe", action="store_true", help="draw mesh edges instead of a shaded surface")
-    parser.add_argument("--keypoints", type=Path, default=None, help="keypoint .npz whose detections to draw")
-    parser.add_argument("--start", type=int, default=0, help="video frame index of the fit's frame 0 (default 0)")
+    parser.add_argument("--keypoints", type=Path, default=None,
+                        help="keypoint .npz whose detections to draw; the calibration is checked against them")
+    parser.add_argument("--keypoints-start", type=int, default=0, metavar="N",
+                        help="video frame of the keypoint file's frame 0 (default 0; `detect --frames A:B` "
+                             "starts at A)")
+    parser.add_argument("--start", type=int, default=None,
+                        help="video frame of the fit's frame 0 (default: from the fit, else 0)")
     parser.add_argument("--max-width", type=int, default=1920, help="scale the tiled picture down to this width")
+    parser.add_argument("--columns", type=int, default=None,
+                        help="views per row (default: the grid nearest 16:9, e.g. four portrait views in a row)")
     parser.add_argument("--alpha", type=float, default=0.6, help="mesh opacity in [0, 1] (default 0.6)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help=f"processes drawing frames in parallel (default one per core, at most {MAX_WORKERS})")
+    parser.add_argument("--report", type=Path, default=None, metavar="PNG",
+                        help="also write a picture of how the fit went: per-view reprojection error over the frames "
+                             "(swapped and interpolated frames marked), the betas against their prior, the cost per "
+                             "stage when the fit stores it")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
 
 
-def _pair_videos(videos: list[Path], cameras, fit_names: tuple[str, ...]) -> list[str]:
-    """The camera name of each video: by file stem when all stems are camera names, else by the fit's order."""
-    for video in videos:
-        if not video.exists():
-            raise FileNotFoundError(f"video {video} does not exist")
-    stems = [video.stem for video in videos]
-    repeated = sorted({str(video) for video in videos if videos.count(video) > 1})
-    if repeated:
-        raise ValueError(f"videos {repeated} given more than once; pass one video per camera")
-    if all(stem in cameras.names for stem in stems) and len(set(stems)) == len(stems):
-        return stems
-    order = [name for name in fit_names if name in cameras.names]
-    if len(videos) == len(order) == len(fit_names):
-        return order
-    raise ValueError(
-        f"cannot pair {len(videos)} videos {stems} with cameras: name them after the calibration's cameras "
-        f"{list(cameras.names)}, or pass one video per fit camera {list(fit_names)} in that order"
-    )
+@dataclasses.dataclass(frozen=True)
+class RenderSummary:
+    """What `render_fit` wrote."""
+
+    written: tuple[Path, ...]
+    frames: int
+    """Frames in the video (0 without one)."""
+    views: tuple[str, ...]
+    frames_per_second: float
+    """Frames drawn and encoded per second (the video loop only)."""
+    reprojection_px: tuple[float, ...] | None
+    """With keypoints: the median distance per view between the reprojected body and the detections."""
 
 
-def _scaled_camera(cameras, index: int, scale: float):
-    """K, dist, R, t (numpy) of camera `index` for its image resized by `scale` (pixel centres kept aligned)."""
-    import numpy as np
-
-    K = np.array(cameras.K[index], dtype=np.float64)
-    K[:2, :] *= scale
-    K[0, 2] += 0.5 * scale - 0.5  # u' = (u + 0.5) s - 0.5
-    K[1, 2] += 0.5 * scale - 0.5
-    return K, np.asarray(cameras.dist[index], np.float64), np.asarray(cameras.R[index], np.float64), np.asarray(
-        cameras.t[index], np.float64)
-
-
-def _detections(keypoints, view: int, frame: int):
-    """(N, 2) pixels and (N,) confidences of one view's detections at one frame (all parts)."""
-    from smplx_jax.landmarks import stack_parts
-
-    stacked = stack_parts({part: array[view, frame] for part, array in keypoints.parts().items()})
-    return stacked[:, :2], stacked[:, 2]
-
-
-def run(args: argparse.Namespace) -> int:
-    import cv2
-    import numpy as np
-
-    from smplx_jax.cli._posing import load_matching_model, pose_sequence
-    from smplx_jax.io import atomic_write, check_image_sizes, load_cameras, load_fit, load_keypoints
-    from smplx_jax.viz import draw_keypoints, project_vertices, put_label, render_mesh, tile_views
-
-    if args.out is None and args.png is None:
+def _check_options(out, png, report, alpha: float, start, keypoints_start: int, max_width: int, columns,
+                   workers) -> None:
+    if out is None and png is None:
         raise ValueError("nothing to write: pass --out overlay.mp4 and/or --png still.png")
-    if args.out is not None and args.out.suffix.lower() != ".mp4":
-        raise ValueError(f"--out {args.out}: expected a .mp4 file name")
-    if not 0.0 <= args.alpha <= 1.0:
-        raise ValueError(f"--alpha {args.alpha}: expected a value in [0, 1]")
-    if args.start < 0:
-        raise ValueError(f"--start {args.start}: expected a frame index >= 0")
-    fit = load_fit(args.fit)
-    params = fit["params"]
-    num_frames = params["global_orient"].shape[0]
-    if args.png is not None and not 0 <= args.frame < num_frames:
-        raise ValueError(f"--frame {args.frame}: the fit {args.fit} has frames 0..{num_frames - 1}")
-    cameras = load_cameras(args.calib)
-    names = _pair_videos(list(args.videos), cameras, fit["camera_names"])
-    cameras = cameras.select(names)
-    keypoints = None
-    if args.keypoints is not None:
-        keypoints = load_keypoints(args.keypoints)
-        missing = [name for name in names if name not in keypoints.camera_names]
-        if missing:
-            raise ValueError(f"{args.keypoints}: cameras {missing} missing; it has {list(keypoints.camera_names)}")
-        if keypoints.num_frames < args.start + num_frames:
-            print(f"smplx-jax render: warning: {args.keypoints} has {keypoints.num_frames} frames, fewer than "
-                  f"--start {args.start} + {num_frames} fit frames; later detections are not drawn", file=sys.stderr)
+    if out is not None and Path(out).suffix.lower() != ".mp4":
+        raise ValueError(f"--out {out}: expected a .mp4 file name")
+    if report is not None and Path(report).suffix.lower() != ".png":
+        raise ValueError(f"--report {report}: expected a .png file name")
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"--alpha {alpha}: expected a value in [0, 1]")
+    if start is not None and start < 0:
+        raise ValueError(f"--start {start}: expected a frame index >= 0")
+    if keypoints_start < 0:
+        raise ValueError(f"--keypoints-start {keypoints_start}: expected a frame index >= 0")
+    if max_width < 16:
+        raise ValueError(f"--max-width {max_width}: expected at least 16 pixels")
+    if columns is not None and columns < 1:
+        raise ValueError(f"--columns {columns}: expected at least 1")
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers {workers}: expected at least 1")
+    for path, option in ((out, "--out"), (png, "--png"), (report, "--report")):
+        if path is not None and Path(path).is_dir():
+            raise IsADirectoryError(f"{option} {path}: is a directory; expected a file name")
 
-    first = 0 if args.out is not None else args.frame  # fit frames to draw: all for a video, one for a PNG alone
-    last = num_frames if args.out is not None else args.frame + 1
-    model = load_matching_model(args.model, params, fit, command="render")
+
+def _read_videos(videos: Sequence[Path], first_frame: int, count: int) -> Iterator[list | None]:
+    """The frames first_frame.. of every video, read by a background thread (`READ_AHEAD` ahead); None once a
+    video ends."""
+    import cv2
+
+    captures = [cv2.VideoCapture(str(video)) for video in videos]
+    for video, capture in zip(videos, captures):
+        if not capture.isOpened():
+            for other in captures:
+                other.release()
+            raise ValueError(f"video {video}: OpenCV cannot open it (codec or file problem)")
+        if first_frame:
+            capture.set(cv2.CAP_PROP_POS_FRAMES, first_frame)
+    frames: queue.Queue = queue.Queue(maxsize=READ_AHEAD)
+    stop = threading.Event()
+
+    def reader() -> None:
+        try:
+            for _ in range(count):
+                read = [capture.read() for capture in captures]
+                images = [image for _, image in read] if all(ok for ok, _ in read) else None
+                while not stop.is_set():
+                    try:
+                        frames.put(images, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if images is None or stop.is_set():
+                    return
+        finally:
+            for capture in captures:
+                capture.release()
+
+    thread = threading.Thread(target=reader, daemon=True)
+    thread.start()
+    try:
+        for _ in range(count):
+            images = frames.get()
+            yield images
+            if images is None:
+                return
+    finally:
+        stop.set()
+        thread.join()
+
+
+def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | None = None, png: Path | None = None,
+               frame: int = 0, model: str | None = None, keypoints: Path | None = None, keypoints_start: int = 0,
+               start: int | None = None, by_order: bool = False, wireframe: bool = False, alpha: float = 0.6,
+               max_width: int = 1920, columns: int | None = None, workers: int | None = None,
+               report: Path | None = None, quiet: bool = False) -> RenderSummary:
+    """Draw a fit over its videos: an H.264 .mp4 of every fit frame (`out`) and/or one frame as a PNG (`png`).
+
+    The calibration and the videos are paired with the fit's cameras as `fit` paired them (by name, or by position
+    with `by_order`) and refused (ValueError) when they are not the fit's: other camera names or count, a frame rate
+    other than the fit's, a fitted body that lies outside a camera's image, or, with `keypoints`, a fitted body that
+    reprojects far off the detections.
+
+    Args:
+        fit: `fit.npz`. calib: its calibration. videos: the videos of (some of) its cameras.
+        out: the .mp4 to write. png: the still to write, of fit frame `frame`.
+        model: the body model file the fit used (default the bundled one).
+        keypoints: a keypoint file whose detections are drawn and the calibration checked against;
+            `keypoints_start` is the video frame of its frame 0.
+        start: the video frame of the fit's frame 0 (default: the fit's `extra/frame_index`, else 0).
+        by_order: pair calibration cameras and videos by position.
+        wireframe, alpha: how the mesh is drawn. max_width: the picture's width at most. columns: views per row
+            (default `smplx_jax.viz.grid_columns`). workers: drawing processes (default one per core, at most
+            `MAX_WORKERS`).
+        report: a PNG of how the fit went (`smplx_jax.cli._plots.write_fit_report`).
+        quiet: no progress line.
+    """
+    import numpy as np
+
+    from smplx_jax._progress import Progress
+    from smplx_jax.cli._fit_views import (check_body_in_views, check_reprojection, check_video_rates,
+                                          cameras_for_videos, pair_calibration, pair_videos)
+    from smplx_jax.cli._posing import load_matching_model, pose_sequence
+    from smplx_jax.io import atomic_write, load_cameras, load_fit, load_keypoints
+    from smplx_jax.landmarks import stack_parts
+    from smplx_jax.viz import OverlayFrame, OverlayStyle, VideoWriter, draw_overlays, grid_columns
+
+    videos = [Path(video) for video in videos]
+    _check_options(out, png, report, alpha, start, keypoints_start, max_width, columns, workers)
+    fitted = load_fit(fit)
+    params = fitted["params"]
+    num_frames = params["global_orient"].shape[0]
+    if png is not None and not 0 <= frame < num_frames:
+        raise ValueError(f"--frame {frame}: the fit {fit} has frames 0..{num_frames - 1}")
+    if start is None:
+        frame_index = fitted["extra"].get("frame_index")
+        start = int(np.asarray(frame_index).reshape(-1)[0]) if frame_index is not None and np.size(frame_index) else 0
+    fit_names = fitted["camera_names"]
+    cameras = pair_calibration(load_cameras(calib), fit_names, by_order=by_order, calib=calib, fit=fit)
+    names = pair_videos(videos, fit_names, by_order=by_order)
+    sizes = check_video_rates(videos, fitted["fps"], fit)
+    cameras = cameras_for_videos(cameras.select(names), sizes, command="render")
+    check_body_in_views(cameras, np.asarray(fitted["joints"], np.float64), calib=calib)
+    detections = None
+    if keypoints is not None:
+        detected = load_keypoints(keypoints)
+        missing = [name for name in names if name not in detected.camera_names]
+        if missing:
+            raise ValueError(f"{keypoints}: cameras {missing} missing; it has {list(detected.camera_names)}")
+        views = [detected.camera_names.index(name) for name in names]
+        stacked = stack_parts({part: array[views] for part, array in detected.parts().items()})  # (C, Fk, N, 3)
+        # Fit frame f is video frame start + f, keypoint frame start + f - keypoints_start.
+        rows = start - keypoints_start + np.arange(num_frames)
+        inside = (rows >= 0) & (rows < detected.num_frames)
+        if not inside.all():
+            print(f"smplx-jax render: warning: {keypoints} covers {inside.sum()} of the fit's {num_frames} frames "
+                  f"(its frame 0 is video frame {keypoints_start}); the others are drawn without detections",
+                  file=sys.stderr)
+        detections = np.full((len(names), num_frames) + stacked.shape[2:], np.nan, np.float32)
+        detections[:, inside] = stacked[:, rows[inside]]
+
+    first = 0 if out is not None else frame  # fit frames to draw: all for a video, one for a PNG alone
+    last = num_frames if out is not None else frame + 1
+    body = load_matching_model(model, params, fitted, command="render")
     window = {name: value if name == "betas" else value[first:last] for name, value in params.items()}
-    vertices, points, joints, has_map = pose_sequence(model, window)
-    mismatch = float(np.nanmax(np.linalg.norm(joints - fit["joints"][first:last], axis=-1)))
+    vertices, points, joints, has_map = pose_sequence(body, window)
+    mismatch = float(np.nanmax(np.linalg.norm(joints - fitted["joints"][first:last], axis=-1)))
     if mismatch > JOINT_MISMATCH_WARN_M:
         print(f"smplx-jax render: warning: re-posed joints differ from the fit's by up to {1000 * mismatch:.0f} mm; "
               "is --model the model the fit used?", file=sys.stderr)
+    fit_view = {name: i for i, name in enumerate(fit_names)}
+    errors = np.asarray(fitted["reprojection_error_px"], np.float64)[:, [fit_view[name] for name in names]]
+    medians = None
+    if detections is not None and keypoints is not None and has_map:
+        medians = check_reprojection(cameras, points[:, :33], np.nan_to_num(detections[:, first:last, :33]),
+                                     errors, calib=calib, keypoints=keypoints)
     if not has_map:
         points = points[:, :76]  # no MediaPipe table: reproject the 55 joints and 21 vertex joints instead
-    faces = np.asarray(model.faces)
-    fit_view = {name: i for i, name in enumerate(fit["camera_names"])}
-    errors = fit["reprojection_error_px"]
 
-    captures = [cv2.VideoCapture(str(video)) for video in args.videos]
-    try:
-        sizes = []
-        for video, capture in zip(args.videos, captures):
-            if not capture.isOpened():
-                raise ValueError(f"video {video}: OpenCV cannot open it (codec or file problem)")
-            sizes.append((int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))))
-            if args.start:
-                capture.set(cv2.CAP_PROP_POS_FRAMES, args.start)
-        for warning in check_image_sizes(cameras, np.array(sizes)):
-            print(f"smplx-jax render: warning: {warning}", file=sys.stderr)
-        columns = int(np.ceil(np.sqrt(len(names))))
-        cell_width = min(sizes[0][0], args.max_width // columns)
-        fps = fit["fps"]
-        if first:
-            for capture in captures:
-                capture.set(cv2.CAP_PROP_POS_FRAMES, args.start + first)
+    cell_aspect = sizes[0][0] / sizes[0][1]
+    columns = grid_columns(len(names), cell_aspect) if columns is None else min(columns, len(names))
+    style = OverlayStyle(names=tuple(names), K=np.asarray(cameras.K, np.float64),
+                         dist=np.asarray(cameras.dist, np.float64), R=np.asarray(cameras.R, np.float64),
+                         t=np.asarray(cameras.t, np.float64), faces=np.asarray(body.faces, np.int64),
+                         cell_width=int(min(sizes[0][0], max_width // columns)), columns=columns, alpha=alpha,
+                         wireframe=wireframe, max_width=max_width, last_frame=start + num_frames - 1)
+    count = last - first
+    if workers is None:
+        workers = min(MAX_WORKERS, len(os.sched_getaffinity(0)), max(1, count // MIN_FRAMES_PER_WORKER))
+    written: list[Path] = []
+    progress = Progress(count, "render", unit="frames", quiet=quiet or out is None)
+    drawn = 0
 
-        def draw(frame: int, images: list) -> np.ndarray:
-            views = []
-            for c, (name, image) in enumerate(zip(names, images)):
-                scale = cell_width / image.shape[1]
-                if scale != 1.0:
-                    image = cv2.resize(image, (cell_width, int(round(image.shape[0] * scale))),
-                                       interpolation=cv2.INTER_AREA)
-                K, dist, R, t = _scaled_camera(cameras, c, scale)
-                view = render_mesh(image, vertices[frame - first], faces, K, dist, R, t, alpha=args.alpha,
-                                   mode="wireframe" if args.wireframe else "shaded")
-                if keypoints is not None and args.start + frame < keypoints.num_frames:
-                    xy, conf = _detections(keypoints, keypoints.camera_names.index(name), args.start + frame)
-                    for part in (slice(0, FACE_START), slice(FACE_START, None)):  # face points drawn smaller
-                        view = draw_keypoints(view, xy[part] * scale, conf[part], DETECTION_COLOR,
-                                              threshold=DETECTION_THRESHOLD, radius=2 if part.start == 0 else 1)
-                finite = np.isfinite(points[frame - first]).all(axis=-1)
-                pixels, _ = project_vertices(np.where(finite[:, None], points[frame - first], 0.0), K, dist, R, t)
-                pixels = np.where(finite[:, None], pixels, np.nan)
-                for part in (slice(0, FACE_START), slice(FACE_START, None)):
-                    view = draw_keypoints(view, pixels[part], None, REPROJECTION_COLOR,
-                                          radius=2 if part.start == 0 else 1, marker="cross")
-                error = errors[frame, fit_view[name]] if name in fit_view else np.nan
-                error_text = f"{error:.1f} px" if np.isfinite(error) else "n/a"
-                views.append(put_label(view, f"{name}  frame {args.start + frame}  reproj {error_text}"))
-            mean_error = np.nanmean(errors[frame]) if np.isfinite(errors[frame]).any() else np.nan
-            grid = tile_views(views, columns=columns, max_width=args.max_width)
-            return put_label(grid, f"frame {args.start + frame}/{args.start + num_frames - 1}   mean reprojection "
-                                   f"error {mean_error:.1f} px", corner="bottom-left",
-                             scale=max(0.4, grid.shape[0] / max(1, -(-len(names) // columns)) / 900.0))
+    def frames() -> Iterator[OverlayFrame]:
+        for offset, images in enumerate(_read_videos(videos, start + first, count)):
+            if images is None:
+                print(f"\nsmplx-jax render: warning: a video ended at frame {start + first + offset}; "
+                      f"{offset} of {count} fit frames rendered", file=sys.stderr)
+                return
+            index = first + offset
+            yield OverlayFrame(number=start + index, images=tuple(images), vertices=vertices[offset],
+                               points=points[offset], errors=errors[index],
+                               detections=None if detections is None else np.nan_to_num(detections[:, index]))
 
-        def read_all(frame: int) -> list | None:
-            images = []
-            for video, capture in zip(args.videos, captures):
-                ok, image = capture.read()
-                if not ok:
-                    print(f"smplx-jax render: warning: video {video} ended at frame {args.start + frame}; "
-                          f"{frame} of {num_frames} fit frames rendered", file=sys.stderr)
-                    return None
-                images.append(image)
-            return images
+    def write_png(path: Path, picture) -> None:
+        import cv2
 
-        writer = None
-        written = 0
-        began = time.perf_counter()
-        with atomic_write(args.out if args.out is not None else args.png) as temp:
-            for frame in range(first, last):
-                images = read_all(frame)
-                if images is None:
-                    break
-                picture = draw(frame, images)
-                if args.png is not None and frame == args.frame:
-                    if args.out is None:
-                        if not cv2.imwrite(str(temp), picture):
-                            raise ValueError(f"--png {args.png}: OpenCV could not write it")
-                    else:
-                        with atomic_write(args.png) as png_temp:
-                            if not cv2.imwrite(str(png_temp), picture):
-                                raise ValueError(f"--png {args.png}: OpenCV could not write it")
-                if args.out is None:
-                    continue
-                if writer is None:
-                    height, width = picture.shape[:2]
-                    writer = cv2.VideoWriter(str(temp), cv2.VideoWriter.fourcc(*"mp4v"), fps, (width, height))
-                    if not writer.isOpened():
-                        raise ValueError(f"--out {args.out}: OpenCV could not open an mp4v writer")
-                writer.write(picture)
-                written += 1
-                elapsed = time.perf_counter() - began
-                print(f"\rrender: {written}/{last - first} frames, {written / elapsed:.1f} fps", end="",
-                      file=sys.stderr, flush=True)
-            if writer is not None:
-                writer.release()
-                print(file=sys.stderr)
-            elif args.out is not None:
-                raise ValueError(f"no frames rendered: the videos have no frame {args.start}")
-            if args.png is not None and args.out is not None and not args.png.exists():
-                print(f"smplx-jax render: warning: --frame {args.frame}: the videos end before it; no PNG written",
-                      file=sys.stderr)
-    finally:
-        for capture in captures:
-            capture.release()
-    if args.out is not None:
-        print(f"wrote {args.out} ({written} frames, {len(names)} views)")
-    if args.png is not None:
-        print(f"wrote {args.png} (frame {args.start + args.frame})")
+        with atomic_write(path) as temp:  # the temporary name ends in the final one: OpenCV sees ".png"
+            if not cv2.imwrite(str(temp), picture):
+                raise ValueError(f"--png {path}: OpenCV could not write it")
+        written.append(Path(path))
+
+    if out is None:
+        assert png is not None  # checked by _check_options
+        for picture in draw_overlays(style, frames(), workers=1):
+            write_png(png, picture)
+        if not written:
+            raise ValueError(f"--frame {frame}: the videos have no frame {start + frame}; no PNG written")
+    else:
+        with atomic_write(out) as temp:
+            with VideoWriter(temp, fitted["fps"]) as writer:
+                for picture in draw_overlays(style, frames(), workers=workers):
+                    if png is not None and first + drawn == frame:
+                        write_png(png, picture)
+                    writer.write(picture)
+                    drawn += 1
+                    progress.update()
+            if drawn == 0:
+                raise ValueError(f"no frames rendered: the videos have no frame {start}")
+        written.insert(0, Path(out))
+        if png is not None and Path(png) not in written:
+            print(f"smplx-jax render: warning: --frame {frame}: the videos end before it; no PNG written",
+                  file=sys.stderr)
+    progress.close()
+    if report is not None:
+        from smplx_jax.cli._plots import write_fit_report
+
+        written.append(write_fit_report(report, fitted, fit))
+    return RenderSummary(written=tuple(written), frames=drawn, views=tuple(names),
+                         frames_per_second=progress.rate if drawn else 0.0,
+                         reprojection_px=None if medians is None else tuple(float(m) for m in medians))
+
+
+def run(args: argparse.Namespace) -> int:
+    summary = render_fit(args.fit, args.calib, args.videos, out=args.out, png=args.png, frame=args.frame,
+                         model=args.model, keypoints=args.keypoints, keypoints_start=args.keypoints_start,
+                         start=args.start, by_order=args.by_order, wireframe=args.wireframe, alpha=args.alpha,
+                         max_width=args.max_width, columns=args.columns, workers=args.workers, report=args.report,
+                         quiet=args.quiet)
+    if summary.reprojection_px is not None:
+        print("body reprojection against the detections, median px: "
+              + "  ".join(f"{name} {px:.1f}" for name, px in zip(summary.views, summary.reprojection_px)))
+    for path in summary.written:
+        if path.suffix.lower() == ".mp4":
+            print(f"wrote {path} ({summary.frames} frames, {len(summary.views)} views, "
+                  f"{summary.frames_per_second:.1f} frames/s)")
+        else:
+            print(f"wrote {path}")
     return 0

@@ -1,10 +1,20 @@
-"""Pictures: a headless NumPy/OpenCV mesh rasteriser for overlays, keypoint markers, labels and view grids, and
+"""Pictures: a headless NumPy/OpenCV mesh rasteriser for overlays, keypoint markers, labels and view grids, the
+overlay frames drawn in parallel, an H.264 video writer, plots of a fit, the interactive 3D viewer (viser), and
 MediaPipe Holistic detections drawn for a person to check.
 
-Imports the model, cameras and landmarks floors only; it reads no files (callers pass images).
+Imports the model, cameras and landmarks floors only; it reads no input files (callers pass images and arrays).
 """
 
 from smplx_jax.viz._detections import draw_holistic, render_detections
+from smplx_jax.viz._overlay import (
+    OverlayFrame,
+    OverlayStyle,
+    draw_overlay,
+    draw_overlays,
+    grid_columns,
+    scaled_intrinsics,
+)
+from smplx_jax.viz._plots import StageCost, plot_fit_report
 from smplx_jax.viz._render import (
     Fragments,
     draw_keypoints,
@@ -15,16 +25,27 @@ from smplx_jax.viz._render import (
     render_overlay,
     tile_views,
 )
+from smplx_jax.viz._video import VideoWriter, video_codec
 
 __all__ = [
     "Fragments",
+    "OverlayFrame",
+    "OverlayStyle",
+    "StageCost",
+    "VideoWriter",
     "draw_holistic",
     "draw_keypoints",
+    "draw_overlay",
+    "draw_overlays",
+    "grid_columns",
+    "plot_fit_report",
     "project_vertices",
     "put_label",
     "rasterize",
     "render_detections",
     "render_mesh",
     "render_overlay",
+    "scaled_intrinsics",
     "tile_views",
+    "video_codec",
 ]

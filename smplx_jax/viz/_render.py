@@ -17,8 +17,11 @@ import numpy as np
 
 NEAR_PLANE = 1e-3
 """Metres: triangles with a vertex closer to the camera plane than this are dropped (no clipping)."""
-MAX_CANDIDATES_PER_CHUNK = 4_000_000
-"""Bounding-box pixels tested at once; bounds the rasteriser's memory (about 100 bytes per candidate)."""
+MAX_CANDIDATES_PER_CHUNK = 2_000_000
+"""Candidate pixels tested at once; bounds the rasteriser's memory (about 100 bytes per candidate)."""
+STENCIL_SIZES = (2, 4, 8, 16, 32)
+"""Side lengths, pixels, of the rectangular stencils: a triangle whose bounding box is at most w x h pixels, with w
+and h in this list, is tested on a w x h stencil (bigger ones enumerate their box)."""
 AMBIENT = 0.25
 """Fraction of the colour shown on a surface facing away from the light."""
 DEFAULT_MESH_COLOR = (200, 170, 120)  # BGR, light blue-grey
@@ -80,11 +83,22 @@ def vertex_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Unit per-vertex normals (V, 3): area-weighted sums of the incident face normals (zero for lone vertices)."""
     tri = points[faces]  # (Fc, 3, 3)
     face_normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 * area
-    normals = np.zeros_like(points)
-    for corner in range(3):
-        np.add.at(normals, faces[:, corner], face_normals)
+    corners = np.asarray(faces).reshape(-1)  # (3 Fc,) vertex of each face corner
+    weights = np.repeat(face_normals, 3, axis=0)  # (3 Fc, 3) the face normal at each of its corners
+    normals = np.stack([np.bincount(corners, weights=weights[:, k], minlength=len(points)) for k in range(3)], axis=1)
     length = np.linalg.norm(normals, axis=-1, keepdims=True)
     return normals / np.where(length > 0, length, 1.0)
+
+
+def _box_candidates(start: int, stop: int, box_w, counts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(owner, du, dv) of every pixel in the bounding boxes of triangles start..stop-1 (the general path, for big
+    triangles): owner indexes the kept triangles, (du, dv) is the offset from the box corner."""
+    chunk_counts = counts[start:stop]
+    owner = np.repeat(np.arange(start, stop), chunk_counts)
+    first = np.cumsum(chunk_counts) - chunk_counts  # offset of each triangle's first candidate in the chunk
+    local = np.arange(int(chunk_counts.sum()), dtype=np.int64) - np.repeat(first, chunk_counts)
+    dv, du = np.divmod(local, box_w[owner])
+    return owner, du, dv
 
 
 def rasterize(
@@ -96,6 +110,10 @@ def rasterize(
     front: np.ndarray | None = None,
 ) -> Fragments:
     """Z-buffer the triangles: for each pixel centre, the nearest triangle containing it.
+
+    Triangles are grouped by the size of their bounding box: those that fit in a w x h stencil (w, h in
+    ``STENCIL_SIZES``) are tested on the whole stencil at once by broadcasting, (T, h, w), with no per-pixel gather;
+    the few bigger ones enumerate their box pixels in chunks of at most ``MAX_CANDIDATES_PER_CHUNK``.
 
     Args:
         pixels: (V, 2) projected vertices, pixels.
@@ -109,96 +127,118 @@ def rasterize(
     """
     height, width = shape
     faces = np.asarray(faces, dtype=np.int64)
-    tri = pixels[faces]  # (Fc, 3, 2)
-    tri_z = depth[faces]  # (Fc, 3)
-    x0 = np.ceil(tri[..., 0].min(axis=1))
-    x1 = np.floor(tri[..., 0].max(axis=1))
-    y0 = np.ceil(tri[..., 1].min(axis=1))
-    y1 = np.floor(tri[..., 1].max(axis=1))
+    drawn = np.arange(len(faces)) if front is None else np.flatnonzero(np.asarray(front, dtype=bool))
+    corners = faces[drawn].T  # (3, T') vertex indices, one row per corner
+    px, py, pz = (np.ascontiguousarray(pixels[:, 0]), np.ascontiguousarray(pixels[:, 1]),
+                  np.ascontiguousarray(depth))
+    xs, ys, zs = px[corners], py[corners], pz[corners]  # (3, T') per corner
+    x0 = np.ceil(np.minimum(np.minimum(xs[0], xs[1]), xs[2]))
+    x1 = np.floor(np.maximum(np.maximum(xs[0], xs[1]), xs[2]))
+    y0 = np.ceil(np.minimum(np.minimum(ys[0], ys[1]), ys[2]))
+    y1 = np.floor(np.maximum(np.maximum(ys[0], ys[1]), ys[2]))
     # Edge functions: e_i(p) = (b - a) x (p - a) over the edge opposite vertex i, normalised by the signed area,
     # so that the three are the screen-space barycentric coordinates of p.
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-    keep = (
-        np.isfinite(tri).all(axis=(1, 2))
-        & (tri_z > NEAR_PLANE).all(axis=1)
-        & (np.abs(area) > 1e-12)
-        & (x1 >= np.maximum(x0, 0))
-        & (y1 >= np.maximum(y0, 0))
-        & (x0 <= width - 1)
-        & (y0 <= height - 1)
-    )
-    if front is not None:
-        keep &= np.asarray(front, dtype=bool)
-    ids = np.flatnonzero(keep)
-    x0 = np.clip(x0[ids], 0, width - 1).astype(np.int64)
-    x1 = np.clip(x1[ids], 0, width - 1).astype(np.int64)
-    y0 = np.clip(y0[ids], 0, height - 1).astype(np.int64)
-    y1 = np.clip(y1[ids], 0, height - 1).astype(np.int64)
+    area = (xs[1] - xs[0]) * (ys[2] - ys[0]) - (ys[1] - ys[0]) * (xs[2] - xs[0])
+    with np.errstate(invalid="ignore"):
+        keep = (
+            np.isfinite(area) & np.isfinite(x0) & np.isfinite(x1) & np.isfinite(y0) & np.isfinite(y1)
+            & (np.minimum(np.minimum(zs[0], zs[1]), zs[2]) > NEAR_PLANE)
+            & (np.abs(area) > 1e-12)
+            & (x1 >= np.maximum(x0, 0))
+            & (y1 >= np.maximum(y0, 0))
+            & (x0 <= width - 1)
+            & (y0 <= height - 1)
+        )
+    kept = np.flatnonzero(keep)
+    ids = drawn[kept]  # face index of each kept triangle
+    xs, ys, zs, area = xs[:, kept], ys[:, kept], zs[:, kept], area[kept]
+    x0 = np.clip(x0[kept], 0, width - 1).astype(np.int64)
+    x1 = np.clip(x1[kept], 0, width - 1).astype(np.int64)
+    y0 = np.clip(y0[kept], 0, height - 1).astype(np.int64)
+    y1 = np.clip(y1[kept], 0, height - 1).astype(np.int64)
     box_w = x1 - x0 + 1
-    counts = box_w * (y1 - y0 + 1)
-    inv_area = 1.0 / area[ids]
+    box_h = y1 - y0 + 1
+    inv_area = 1.0 / area
     # Barycentric coordinate of vertex i at pixel (x0 + du, y0 + dv): l_i = A_i du + B_i dv + C_i, with C_i its
     # value at the box corner. Box-relative offsets keep float32 exact enough (|du|, |dv| < box size).
-    coeff = np.empty((ids.size, 3, 3))
-    for i, (p, q) in enumerate(((b, c), (c, a), (a, b))):
-        p, q = p[ids], q[ids]
-        coeff[:, i, 0] = (p[:, 1] - q[:, 1]) * inv_area
-        coeff[:, i, 1] = (q[:, 0] - p[:, 0]) * inv_area
-        coeff[:, i, 2] = ((q[:, 0] - p[:, 0]) * (y0 - p[:, 1]) - (q[:, 1] - p[:, 1]) * (x0 - p[:, 0])) * inv_area
-    # Structure of arrays in float32 for the per-candidate pass: planes[k][i] is coefficient k of vertex i.
-    planes = [[np.ascontiguousarray(coeff[:, i, k], dtype=np.float32) for i in range(3)] for k in range(3)]
-    inv_z = [np.ascontiguousarray(1.0 / tri_z[ids, i], dtype=np.float32) for i in range(3)]  # 1/z: affine on screen
+    # planes[k][i] is coefficient k (A, B, C) of vertex i, in float64 (the final weights) and float32 (the tests).
+    planes64 = []
+    for p, q in ((1, 2), (2, 0), (0, 1)):  # the edge opposite vertex i runs from corner p to corner q
+        planes64.append(((ys[p] - ys[q]) * inv_area, (xs[q] - xs[p]) * inv_area,
+                         ((xs[q] - xs[p]) * (y0 - ys[p]) - (ys[q] - ys[p]) * (x0 - xs[p])) * inv_area))
+    # 1/z is affine on screen too: 1/z = sum_i l_i / z_i, so its plane is sum_i plane_i / z_i.
+    depth_plane = tuple(sum(planes64[i][k] / zs[i] for i in range(3)) for k in range(3))
+    planes = [tuple(plane[k].astype(np.float32) for k in range(3)) for plane in (*planes64, depth_plane)]
+    corner = y0 * width + x0  # flat index of each box corner
+    flats, depths, owners = [], [], []
 
-    # Buffers over the window that the triangles' boxes span, not the whole image.
-    win_x0 = int(x0.min()) if ids.size else 0
-    win_y0 = int(y0.min()) if ids.size else 0
-    win_w = int(x1.max()) - win_x0 + 1 if ids.size else 1
-    win_h = int(y1.max()) - win_y0 + 1 if ids.size else 1
-    zbuffer = np.full(win_h * win_w, np.inf, dtype=np.float32)
-    winner = np.full(win_h * win_w, -1, dtype=np.int64)  # position in ids of the nearest triangle
-    # Chunks of triangles whose bounding boxes hold at most MAX_CANDIDATES_PER_CHUNK pixels (one big triangle alone
-    # may exceed it).
+    def test(owner: np.ndarray, du: np.ndarray, dv: np.ndarray, valid: np.ndarray | None) -> None:
+        """Keep the candidates (owner, du, dv) inside their triangle, with their flat pixel index and depth.
+
+        owner, du, dv broadcast together: (T, 1, 1), (1, 1, Sw), (1, Sh, 1) for a stencil, where each plane is
+        evaluated as a row (T, 1, Sw) plus a column (T, Sh, 1); or (M,) each for the enumerated boxes."""
+        duf, dvf = du.astype(np.float32), dv.astype(np.float32)
+        a, b, c = planes[0]
+        inside = (a[owner] * duf + c[owner]) + b[owner] * dvf >= -1e-5
+        for a, b, c in planes[1:3]:
+            inside &= (a[owner] * duf + c[owner]) + b[owner] * dvf >= -1e-5
+        if valid is not None:
+            inside &= valid
+        a, b, c = planes[3]
+        inv_depth = ((a[owner] * duf + c[owner]) + b[owner] * dvf)[inside]
+        flats.append(((corner[owner] + du) + dv * width)[inside])
+        depths.append(1.0 / inv_depth)
+        owners.append(np.broadcast_to(owner, inside.shape)[inside])
+
+    # Stencil class of each box side: the smallest STENCIL_SIZES entry that holds it (len(STENCIL_SIZES): too big).
+    sizes = np.asarray(STENCIL_SIZES)
+    side_w, side_h = np.searchsorted(sizes, box_w), np.searchsorted(sizes, box_h)
+    fits = (side_w < len(sizes)) & (side_h < len(sizes))
+    classes = np.where(fits, side_w * len(sizes) + side_h, -1)
+    order = np.argsort(classes, kind="stable")
+    bounds = np.searchsorted(classes[order], np.arange(len(sizes) ** 2 + 1))
+    for cls in range(len(sizes) ** 2):
+        members = order[bounds[cls]:bounds[cls + 1]]
+        if members.size == 0:
+            continue
+        stencil_w, stencil_h = int(sizes[cls // len(sizes)]), int(sizes[cls % len(sizes)])
+        du = np.arange(stencil_w, dtype=np.int64)[None, None, :]  # (1, 1, Sw)
+        dv = np.arange(stencil_h, dtype=np.int64)[None, :, None]  # (1, Sh, 1)
+        chunks = max(1, members.size * stencil_w * stencil_h // MAX_CANDIDATES_PER_CHUNK)
+        for part in np.array_split(members, chunks):
+            owner = part[:, None, None]  # (T, 1, 1)
+            test(owner, du, dv, (du < box_w[owner]) & (dv < box_h[owner]))  # valid: inside the box
+    big = np.flatnonzero(~fits)
+    counts = box_w[big] * box_h[big]
     ends = np.cumsum(counts)
     start = 0
-    while start < ids.size:
+    while start < big.size:
         base = ends[start - 1] if start > 0 else 0
         stop = max(int(np.searchsorted(ends, base + MAX_CANDIDATES_PER_CHUNK, side="right")), start + 1)
-        chunk_counts = counts[start:stop]
-
-        def per_candidate(values: np.ndarray) -> np.ndarray:
-            """The value of each candidate's triangle (np.repeat: much faster than a gather)."""
-            return np.repeat(values[start:stop], chunk_counts)
-
-        local = np.arange(int(chunk_counts.sum()), dtype=np.float64) - per_candidate(ends - counts - base)
-        width_of = per_candidate(box_w)
-        dv = np.floor((local + 0.5) / width_of)  # exact: local and width are small integers in float64
-        du = local - dv * width_of
-        duf, dvf = du.astype(np.float32), dv.astype(np.float32)
-        # l_i = A_i du + B_i dv + C_i for the three vertices i
-        lam = [per_candidate(planes[0][i]) * duf + per_candidate(planes[1][i]) * dvf + per_candidate(planes[2][i])
-               for i in range(3)]
-        inside = (lam[0] >= -1e-5) & (lam[1] >= -1e-5) & (lam[2] >= -1e-5)
-        inv_depth = sum(lam[i] * per_candidate(inv_z[i]) for i in range(3))
-        z = 1.0 / inv_depth[inside]
-        owner = per_candidate(np.arange(ids.size))[inside]
-        flat = (per_candidate(y0 - win_y0)[inside] + dv[inside].astype(np.int64)) * win_w + (
-            per_candidate(x0 - win_x0)[inside] + du[inside].astype(np.int64)
-        )
-        np.minimum.at(zbuffer, flat, z)
-        win = z <= zbuffer[flat]
-        winner[flat[win]] = owner[win]
+        owner, du, dv = _box_candidates(start, stop, box_w[big], counts)
+        test(big[owner], du, dv, None)
         start = stop
-    covered_window = np.flatnonzero(winner >= 0)
+
+    flat = np.concatenate(flats) if flats else np.zeros(0, np.int64)
+    z = np.concatenate(depths) if depths else np.zeros(0, np.float32)
+    owner = np.concatenate(owners) if owners else np.zeros(0, np.int64)
+    # Nearest candidate per pixel: a z-buffer (minimum per pixel) over the window the boxes span, then a candidate
+    # at that depth owns the pixel.
+    low, high = (int(flat.min()), int(flat.max()) + 1) if flat.size else (0, 0)
+    zbuffer = np.full(high - low, np.inf, dtype=np.float32)
+    np.minimum.at(zbuffer, flat - low, z)
+    winner = np.full(high - low, -1, dtype=np.int64)
+    nearest = z <= zbuffer[flat - low]
+    winner[flat[nearest] - low] = owner[nearest]
+    covered = np.flatnonzero(winner >= 0)
+    owner = winner[covered]
+    covered += low
     # Barycentric weights of the visible triangle at each covered pixel, in float64, perspective-correct:
     # w_i = (l_i / z_i) / sum_k (l_k / z_k).
-    owner = winner[covered_window]
-    v, u = np.divmod(covered_window, win_w)
-    v, u = v + win_y0, u + win_x0
-    covered = v * width + u
-    co = coeff[owner]
-    lam = co[:, :, 0] * (u - x0[owner])[:, None] + co[:, :, 1] * (v - y0[owner])[:, None] + co[:, :, 2]
-    weighted = lam / tri_z[ids[owner]]
+    v, u = np.divmod(covered, width)
+    du, dv = u - x0[owner], v - y0[owner]
+    weighted = np.stack([(planes64[i][0][owner] * du + planes64[i][1][owner] * dv + planes64[i][2][owner])
+                         / zs[i][owner] for i in range(3)], axis=1)  # (M, 3)
     inv_depth = weighted.sum(axis=1)
     bary = weighted / inv_depth[:, None]
     return Fragments(covered, ids[owner], bary, 1.0 / inv_depth, (height, width))
@@ -321,6 +361,17 @@ def draw_keypoints(
     return out
 
 
+def resize_image(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize an image to `size` (w, h): halved by OpenCV's area average (exact, fast) while both sides stay at least
+    twice the target, then bilinear (OpenCV's area average at a non-integer factor is about 8x slower)."""
+    width, height = int(size[0]), int(size[1])
+    while image.shape[1] >= 2 * width and image.shape[0] >= 2 * height:
+        image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    if image.shape[:2] != (height, width):
+        image = cv2.resize(image, (width, height), interpolation=cv2.INTER_LINEAR)
+    return image
+
+
 def tile_views(images: list[np.ndarray], *, columns: int | None = None, max_width: int | None = None) -> np.ndarray:
     """Tile images in a grid (row-major), each resized to the first image's size; empty cells are black.
 
@@ -344,7 +395,7 @@ def tile_views(images: list[np.ndarray], *, columns: int | None = None, max_widt
     grid = np.zeros((rows * height, columns * width, 3), dtype=np.uint8)
     for i, view in enumerate(images):
         if view.shape[:2] != (height, width):
-            view = cv2.resize(view, (width, height), interpolation=cv2.INTER_AREA)
+            view = resize_image(view, (width, height))
         r, c = divmod(i, columns)
         grid[r * height : (r + 1) * height, c * width : (c + 1) * width] = view
     if max_width is not None and grid.shape[1] > max_width:
