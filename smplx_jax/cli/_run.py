@@ -104,13 +104,9 @@ def run(args: argparse.Namespace) -> int:
     report(fitted, config, before=(args.out / "keypoints.npz",))
     if args.no_video:
         return 0
-    argv = ["--fit", str(args.out / "fit.npz"), "--calib", str(args.out / "calibration.json"),
-            "--videos", *map(str, args.videos), "--out", str(args.out / "overlay.mp4"),
-            "--png", str(args.out / "overlay.png"), "--start", str(start)]
-    if start == 0:  # render indexes detections by video frame; ours start at the range's first frame
-        argv += ["--keypoints", str(args.out / "keypoints.npz")]
-    if args.model is not None:
-        argv += ["--model", str(args.model)]
-    parser = argparse.ArgumentParser(prog="smplx-jax render")
-    render.add_arguments(parser)
-    return render.run(parser.parse_args(argv))
+    rendered = render.render_fit(args.out / "fit.npz", args.out / "calibration.json", list(args.videos),
+                                 out=args.out / "overlay.mp4", png=args.out / "overlay.png", start=start,
+                                 keypoints=args.out / "keypoints.npz", keypoints_start=start, model=args.model,
+                                 quiet=args.quiet)
+    print("wrote " + ", ".join(str(path) for path in rendered.written))
+    return 0
