@@ -63,6 +63,9 @@ def test_overlay_video(demo, tmp_path):
     capture.release()
     assert written == NUM_FRAMES and count == NUM_FRAMES and ok
     assert frame.std() > 5, "the video frames are blank"
+    from smplx_jax.viz import video_codec
+
+    assert video_codec(tmp_path / "overlay.mp4") == "h264", "the demo's overlay is not H.264 (browsers need it)"
 
 
 @pytest.mark.parametrize(("argv", "fragment"), [

@@ -169,11 +169,9 @@ def write_overlay_video(path: Path, result, cameras, keypoints, vertices, faces,
     """An mp4 of all views tiled (fitted mesh over a plain background, detections); returns the frames written."""
     import math
 
-    import cv2
-
     from smplx_jax._progress import Progress
     from smplx_jax.io import atomic_write
-    from smplx_jax.viz import put_label, tile_views
+    from smplx_jax.viz import VideoWriter, put_label, tile_views
 
     detections = stacked_detections(keypoints)
     num_views = len(cameras.names)
@@ -196,14 +194,11 @@ def write_overlay_video(path: Path, result, cameras, keypoints, vertices, faces,
             grid = grid[: grid.shape[0] // 2 * 2, : grid.shape[1] // 2 * 2]  # even sides for the encoder
             grid = put_label(grid, f"frame {frame}/{result.num_frames - 1}", corner="bottom-left", scale=0.45)
             if writer is None:
-                writer = cv2.VideoWriter(str(temp), cv2.VideoWriter.fourcc(*"mp4v"), result.fps / stride,
-                                         (grid.shape[1], grid.shape[0]))
-                if not writer.isOpened():
-                    raise ValueError(f"{path}: OpenCV could not open an mp4v writer")
+                writer = VideoWriter(temp, result.fps / stride)  # H.264, plays in a browser
             writer.write(grid)
             progress.update()
         if writer is not None:
-            writer.release()
+            writer.close()
     progress.close()
     return len(frames)
 
