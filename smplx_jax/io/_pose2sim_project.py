@@ -3,8 +3,9 @@
 A Pose2Sim project holds `pose/<video>_json/` (the keypoints), `videos/<video>.<ext>` and `calibration/*.toml`,
 and a `Config.toml` whose `[project] frame_rate` is a number or "auto" (from the videos). For a pose folder
 `P`, the project is `P`'s parent (or `P` itself when it holds the camera folders' `pose/`). Image sizes come from the
-videos named after the camera folders (OpenCV), else from the one calibration in `calibration/` with as many cameras
-(taken in order, as Pose2Sim pairs them); the frame rate from the videos, else from Config.toml.
+videos named after the camera folders (OpenCV), else from the calibration in `calibration/` (any format
+`load_cameras` reads) with as many cameras (taken in order, as Pose2Sim pairs them; several must agree); the frame
+rate from the videos, else from Config.toml.
 """
 
 from __future__ import annotations
@@ -45,7 +46,10 @@ def _calibration_sizes(folder: Path, num_cameras: int) -> np.ndarray | None:
     if not folder.is_dir():
         return None
     found = []
-    for path in sorted(folder.glob("*.toml")) + sorted(folder.glob("*.qca.txt")):
+    candidates = sorted(p for p in folder.iterdir() if p.is_file() and p.name.endswith((".toml", ".qca.txt", ".json")))
+    if (folder / "intri.yml").is_file():
+        candidates.append(folder)  # EasyMocap's pair
+    for path in candidates:
         try:
             cameras = load_cameras(path)
         except (ValueError, FileNotFoundError):
