@@ -11,6 +11,8 @@ from smplx_jax.fitting._fit import (FitResult, FitStats, StageStats, fit, posed_
                                     solve_settings)
 from smplx_jax.fitting._posing import FrameConstants, KeypointTable, PosedDerivatives, PosedFrame
 from smplx_jax.fitting._problem import FitProblem, prepare
+from smplx_jax.fitting._quality import (FitQuality, QualityLimits, QualityWarning, assess_fit, bone_height,
+                                        detection_size_px, limb_ratios)
 from smplx_jax.fitting._stages import Stage, StageFunction, fit_stages
 from smplx_jax.fitting._terms import KeypointTerm, PosePrior, Reprojection, RobustLoss, ShapePrior, Skeleton, Term
 from smplx_jax.fitting._variables import FRAME_FIELDS, Layout
@@ -21,6 +23,7 @@ __all__ = [
     "FRAME_FIELDS",
     "FitConfig",
     "FitProblem",
+    "FitQuality",
     "FitResult",
     "FitStats",
     "FrameConstants",
@@ -30,6 +33,8 @@ __all__ = [
     "PosePrior",
     "PosedDerivatives",
     "PosedFrame",
+    "QualityLimits",
+    "QualityWarning",
     "Reprojection",
     "RobustLoss",
     "ShapePrior",
@@ -38,9 +43,13 @@ __all__ = [
     "StageFunction",
     "StageStats",
     "Term",
+    "assess_fit",
+    "bone_height",
+    "detection_size_px",
     "enable_compilation_cache",
     "fit",
     "fit_stages",
+    "limb_ratios",
     "posed_keypoints",
     "prepare",
     "reprojection_error",

@@ -18,6 +18,7 @@ from smplx_jax.fitting._cache import enable_compilation_cache
 from smplx_jax.fitting._config import FitConfig
 from smplx_jax.fitting._posing import FrameConstants
 from smplx_jax.fitting._problem import FitProblem, prepare
+from smplx_jax.fitting._quality import FitQuality, assess_fit, detection_size_px
 from smplx_jax.fitting._stages import Stage
 from smplx_jax.fitting._variables import Layout
 from smplx_jax.landmarks import NUM_BODY_LANDMARKS, Keypoints
@@ -74,6 +75,8 @@ class FitResult:
         swapped: (C, F) view-frames whose left/right labels were found swapped and repaired.
         camera_names, fps, model_name, model_sha256: provenance.
         stats: :class:`FitStats`.
+        quality: :class:`~smplx_jax.fitting.FitQuality`, the quality gate's verdict (``print(result.quality)``;
+            ``result.quality.to_json()`` is what ``fit.npz`` stores as ``extra/quality``).
     """
 
     params: BodyParams
@@ -87,6 +90,7 @@ class FitResult:
     model_name: str
     model_sha256: str
     stats: FitStats
+    quality: FitQuality | None = None
 
     @property
     def num_frames(self) -> int:
@@ -202,12 +206,15 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitCo
                                            jnp.asarray(base, model.dtype), jnp.asarray(betas, model.dtype))
     error = reprojection_error(problem.cameras, np.asarray(keypoints_3d)[:, :NUM_BODY_LANDMARKS],
                                problem.stacked[:, :, :NUM_BODY_LANDMARKS], problem.config.body_confidence_threshold)
+    quality = assess_fit(reprojection_error_px=error, body_size_px=detection_size_px(
+        problem.stacked[:, :, :NUM_BODY_LANDMARKS], problem.config.body_confidence_threshold), betas=np.asarray(betas),
+        joints=np.asarray(joints), interpolated=~problem.placed, camera_names=problem.cameras.names)
     timings["total_s"] = time.perf_counter() - t_start
     return FitResult(
         params=params, betas=np.asarray(betas), joints=np.asarray(joints), reprojection_error_px=error,
         interpolated=~problem.placed, swapped=problem.swapped, camera_names=tuple(problem.cameras.names),
         fps=problem.fps, model_name=model.name, model_sha256=model.sha256,
-        stats=FitStats(stages=tuple(stage_stats), timings=timings),
+        stats=FitStats(stages=tuple(stage_stats), timings=timings), quality=quality,
     )
 
 

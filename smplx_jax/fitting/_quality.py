@@ -1,0 +1,286 @@
+"""The quality gate of a fit: what a careful user checks after the solve, turned into a verdict with named warnings.
+
+A solve always ends with some body; garbage in (a camera's rotation swapped with another's, every landmark on one
+pixel, keypoints whose image size is wrong) ends with a garbage body and no error. `assess_fit` looks at the fit's
+outputs and says so:
+
+- **Reprojection, per view**: the median over frames of the view's mean body error, as a fraction of the body's size
+  in that view (the median box diagonal of its confident body detections), so the limits do not depend on the
+  resolution. A view far above the others, or above `QualityLimits.reprojection_unusable`, is named, and called
+  probably mis-calibrated or paired with the wrong video while the median view is within the limit; the median view
+  above it means the calibration does not fit the keypoints at all (units, image sizes, camera pairing), and then no
+  single camera is blamed (the fit may have followed a wrong majority).
+- **Detections**: a view whose confident body detections span less than `QualityLimits.min_body_px` (every landmark
+  on one pixel, a scale bug) is named.
+- **Body**: its height along the bones (`bone_height`: ankle, knee and hip, then pelvis up the spine to the head;
+  about 0.86 of the standing height, whatever the pose) within a human range (a collapsed or exploded body); each
+  limb bone's share of it against people's (`LIMB_FRACTIONS`); and the largest |beta| (an extreme shape the prior
+  had to give in to; only "poor": the bundled open model's shape coefficients are not of unit variance, and a clean
+  fit of the real Pose2Sim sequence reaches 6.7).
+- **Frames**: the fraction of frames interpolated because too few views saw the torso, and non-finite joints.
+
+Each check gives a `QualityWarning` with a code from `WARNING_CODES` and a severity, "poor" (usable with care) or
+"unusable"; the verdict is the worst severity, "good" without warnings. All limits are the documented fields of
+`QualityLimits`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+
+from smplx_jax.model import tables
+
+GOOD, POOR, UNUSABLE = "good", "poor", "unusable"
+VERDICTS = (GOOD, POOR, UNUSABLE)
+"""Verdicts from best to worst."""
+WARNING_CODES = ("view_reprojection", "reprojection", "detections_collapsed", "view_unseen", "body_size",
+                 "proportions", "betas", "interpolated", "non_finite")
+"""The names of the checks (`QualityWarning.code`)."""
+
+_J = tables.JOINT_INDEX
+LEG_BONES = tuple((f"{side}_ankle", f"{side}_knee", f"{side}_hip") for side in ("left", "right"))
+"""Chains whose lengths give the leg (the mean of both sides)."""
+SPINE_CHAIN = ("pelvis", "spine1", "spine2", "spine3", "neck", "head")
+"""Chain from the pelvis up to the head joint."""
+BONE_HEIGHT_PER_STATURE = 0.86
+"""`bone_height` / standing height of the bundled model (0.83-0.87 over its shape range)."""
+LIMB_FRACTIONS = {
+    "thigh": (("left_hip", "left_knee"), ("right_hip", "right_knee"), 0.245),
+    "shank": (("left_knee", "left_ankle"), ("right_knee", "right_ankle"), 0.246),
+    "upper arm": (("left_shoulder", "left_elbow"), ("right_shoulder", "right_elbow"), 0.186),
+    "forearm": (("left_elbow", "left_wrist"), ("right_elbow", "right_wrist"), 0.146),
+}
+"""Limb bones (left, right) and their length as a fraction of standing height in people (D. A. Winter, Biomechanics
+and Motor Control of Human Movement, segment lengths after Drillis and Contini); the check divides by
+`BONE_HEIGHT_PER_STATURE` to compare with `bone_height`."""
+
+
+@dataclasses.dataclass(frozen=True)
+class QualityLimits:
+    """Limits of the quality gate (module docstring). Fractions are of the body's size in a view, in pixels."""
+
+    reprojection_poor: float = 0.03
+    """A view whose median reprojection error exceeds this fraction of the body's size is poor (clean synthetic
+    and real fits: 0.01-0.02)."""
+    reprojection_unusable: float = 0.06
+    """... and above this it is unusable (two cameras' rotations swapped: 0.05-0.10; image size halved: 0.1-0.6)."""
+    view_outlier_factor: float = 3.0
+    """A view whose relative error is this many times the median of the other views' (and above
+    `reprojection_poor`) is named as probably mis-calibrated or mis-paired."""
+    min_body_px: float = 20.0
+    """Confident body detections spanning less than this many pixels (median box diagonal) in a view: collapsed."""
+    bone_height_m: tuple[float, float] = (0.7, 2.1)
+    """Plausible height along the bones, metres (standing heights of about 0.8 to 2.4 m)."""
+    limb_ratio: tuple[float, float] = (0.6, 1.67)
+    """A limb bone (mean of both sides) over `bone_height`, divided by people's (`LIMB_FRACTIONS`), outside this
+    range: proportions no person has (unusable). The bundled model at its mean shape: 0.82-1.04."""
+    betas_poor: float = 10.0
+    """Largest |beta| above this: an extreme body shape (poor; see the module docstring)."""
+    interpolated_poor: float = 0.2
+    """Fraction of frames interpolated (torso seen by fewer than two views) above which the fit is poor."""
+    interpolated_unusable: float = 0.5
+    """... and above which it is unusable."""
+
+
+@dataclasses.dataclass(frozen=True)
+class QualityWarning:
+    """One failed check."""
+
+    code: str
+    """Which check (one of `WARNING_CODES`)."""
+    severity: str
+    """"poor" or "unusable"."""
+    message: str
+    """What was found, with the value, the limit and the likely cause."""
+
+
+@dataclasses.dataclass(frozen=True)
+class FitQuality:
+    """The verdict of the quality gate on one fit (`assess_fit`)."""
+
+    verdict: str
+    """"good", "poor" or "unusable" (the worst severity among the warnings)."""
+    warnings: tuple[QualityWarning, ...]
+    measures: dict
+    """What the checks measured: per view (by camera name) `reprojection_px`, `body_px`, `relative`; and
+    `bone_height_m`, `limb_ratios` (by limb), `max_abs_beta`, `interpolated_fraction`."""
+
+    @property
+    def usable(self) -> bool:
+        return self.verdict != UNUSABLE
+
+    def __str__(self) -> str:
+        """A short verdict for the terminal: one line, then one indented line per warning."""
+        head = f"fit quality: {self.verdict}"
+        if not self.warnings:
+            return head + " (reprojection, detections, body size, shape and interpolated frames within limits)"
+        return "\n".join([head] + [f"  {w.severity}: {w.message}" for w in self.warnings])
+
+    def to_json(self) -> str:
+        """The verdict, warnings and measures as JSON (what `fit.npz` stores as `extra/quality`)."""
+        return json.dumps({"verdict": self.verdict, "warnings": [dataclasses.asdict(w) for w in self.warnings],
+                           "measures": _finite_or_none(self.measures)}, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text) -> FitQuality:
+        """Read back `to_json` (also from the 0-d string array that `load_fit` returns)."""
+        data = json.loads(str(np.asarray(text)))
+        return cls(verdict=data["verdict"], warnings=tuple(QualityWarning(**w) for w in data["warnings"]),
+                   measures=data["measures"])
+
+
+def _finite_or_none(value):
+    if isinstance(value, dict):
+        return {key: _finite_or_none(item) for key, item in value.items()}
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def detection_size_px(body: np.ndarray, threshold: float) -> np.ndarray:
+    """(C, F, K, 3) body detections -> (C,) the median over frames of the box diagonal of the landmarks with
+    confidence above `threshold`, pixels; NaN for a view with no frame of two such landmarks."""
+    body = np.asarray(body, dtype=np.float64)
+    seen = body[..., 2] > threshold  # (C, F, K)
+    xy = body[..., :2]
+    low = np.where(seen[..., None], xy, np.inf).min(axis=2)
+    high = np.where(seen[..., None], xy, -np.inf).max(axis=2)
+    size = np.linalg.norm(high - low, axis=-1)  # (C, F)
+    size = np.where(seen.sum(axis=2) >= 2, size, np.nan)
+    sizes = np.full(len(body), np.nan)
+    for c in range(len(body)):
+        if np.isfinite(size[c]).any():
+            sizes[c] = np.nanmedian(size[c])
+    return sizes
+
+
+def bone_height(joints: np.ndarray) -> float:
+    """(F, 127 or 55, 3) joints -> the median over frames of the leg (ankle-knee-hip, mean of both sides) plus the
+    spine (pelvis-spine1-spine2-spine3-neck-head), metres; pose-invariant for an LBS body."""
+    joints = np.asarray(joints, dtype=np.float64)
+
+    def chain(names) -> np.ndarray:
+        points = joints[:, [_J[name] for name in names]]
+        return np.linalg.norm(np.diff(points, axis=1), axis=-1).sum(axis=1)
+
+    leg = np.mean([chain(names) for names in LEG_BONES], axis=0)
+    return float(np.median(leg + chain(SPINE_CHAIN)))
+
+
+def limb_ratios(joints: np.ndarray) -> dict[str, float]:
+    """(F, 127 or 55, 3) joints -> per limb of `LIMB_FRACTIONS`, its length (median over frames, mean of both
+    sides) over `bone_height`, divided by people's share; 1 for human proportions."""
+    joints = np.asarray(joints, dtype=np.float64)
+    height = bone_height(joints)
+    ratios = {}
+    for limb, (left, right, fraction) in LIMB_FRACTIONS.items():
+        length = np.mean([np.median(np.linalg.norm(joints[:, _J[a]] - joints[:, _J[b]], axis=-1))
+                          for a, b in (left, right)])
+        ratios[limb] = float(length / height / (fraction / BONE_HEIGHT_PER_STATURE)) if height > 0 else float("nan")
+    return ratios
+
+
+def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, betas: np.ndarray,
+               joints: np.ndarray, interpolated: np.ndarray, camera_names, limits: QualityLimits = QualityLimits()
+               ) -> FitQuality:
+    """The quality gate's verdict on a fit's outputs (module docstring).
+
+    Args:
+        reprojection_error_px: (F, C) mean body reprojection error per frame and view, NaN where a view saw none.
+        body_size_px: (C,) the body's size in each view's detections (`detection_size_px`).
+        betas: (B,) the fitted shape.
+        joints: (F, 127, 3) fitted joints, metres.
+        interpolated: (F,) bool, frames filled from their neighbours.
+        camera_names: the C camera names.
+        limits: the limits of every check.
+
+    Returns:
+        :class:`FitQuality`.
+    """
+    names = [str(name) for name in camera_names]
+    error = np.asarray(reprojection_error_px, dtype=np.float64)
+    size = np.asarray(body_size_px, dtype=np.float64)
+    warnings: list[QualityWarning] = []
+
+    def warn(code: str, severity: str, message: str) -> None:
+        warnings.append(QualityWarning(code, severity, message))
+
+    # detections and reprojection, per view
+    median_px = np.array([np.nanmedian(error[:, c]) if np.isfinite(error[:, c]).any() else np.nan
+                          for c in range(len(names))])
+    collapsed = np.isfinite(size) & (size < limits.min_body_px)
+    relative = np.where(np.isfinite(size) & ~collapsed, median_px / np.where(collapsed, 1.0, size), np.nan)
+    for c, name in enumerate(names):
+        if collapsed[c]:
+            warn("detections_collapsed", UNUSABLE, f"camera {name!r}: its confident body detections span "
+                 f"{size[c]:.1f} px (median box diagonal; at least {limits.min_body_px:g} expected): every landmark "
+                 f"on one pixel, or keypoints in the wrong units?")
+        elif not np.isfinite(relative[c]):
+            warn("view_unseen", POOR, f"camera {name!r}: no confident body keypoints, so it did not constrain the fit")
+    usable = np.flatnonzero(np.isfinite(relative))
+    typical = float(np.median(relative[usable])) if len(usable) else float("nan")
+    for view in usable:
+        c = int(view)
+        others = np.delete(relative, c)
+        others = others[np.isfinite(others)]
+        reference = float(np.median(others)) if len(others) else float("nan")
+        outlier = bool(np.isfinite(reference) and relative[c] > limits.view_outlier_factor * reference)
+        if relative[c] > limits.reprojection_unusable or (outlier and relative[c] > limits.reprojection_poor):
+            severity = UNUSABLE if relative[c] > limits.reprojection_unusable else POOR
+            versus = f", {relative[c] / reference:.1f} times the other views' median" if outlier else ""
+            # named as the cause only while the median view is usable: when most views are off, the fit followed
+            # a wrong majority and the view furthest from it may be the one good camera
+            cause = (": probably mis-calibrated or paired with the wrong video"
+                     if typical <= limits.reprojection_unusable else "")
+            warn("view_reprojection", severity, f"camera {names[c]!r}: median reprojection error {median_px[c]:.1f} px,"
+                 f" {100 * relative[c]:.1f} % of the body's size in that view{versus} (limit "
+                 f"{100 * limits.reprojection_unusable:g} %){cause}")
+    if len(usable) and typical > limits.reprojection_poor:
+        severity = UNUSABLE if typical > limits.reprojection_unusable else POOR
+        warn("reprojection", severity, f"the median view reprojects the body {100 * typical:.1f} % of its size "
+             f"off (limits {100 * limits.reprojection_poor:g} / {100 * limits.reprojection_unusable:g} %): the "
+             f"calibration does not fit the keypoints (units, image sizes, camera order or pairing?)")
+
+    # the body
+    joints = np.asarray(joints, dtype=np.float64)
+    finite = bool(np.all(np.isfinite(joints)))
+    height = bone_height(joints) if finite else float("nan")
+    ratios = limb_ratios(joints) if finite else {}
+    if not finite:
+        warn("non_finite", UNUSABLE, f"{int(np.sum(~np.isfinite(joints)))} non-finite joint coordinates")
+    else:
+        low, high = limits.bone_height_m
+        if not low <= height <= high:
+            state = "collapsed" if height < low else "exploded"
+            warn("body_size", UNUSABLE, f"the body {state}: {height:.2f} m along the bones from ankle to head "
+                 f"(expected {low:g}-{high:g} m for a person)")
+        odd = {limb: ratio for limb, ratio in ratios.items()
+               if not limits.limb_ratio[0] <= ratio <= limits.limb_ratio[1]}
+        if odd:
+            shown = ", ".join(f"{limb} {ratio:.2f}" for limb, ratio in odd.items())
+            warn("proportions", UNUSABLE, f"limb proportions no person has: {shown} times people's share of the "
+                 f"height (expected {limits.limb_ratio[0]:g}-{limits.limb_ratio[1]:g})")
+    betas = np.asarray(betas, dtype=np.float64)
+    max_beta = float(np.max(np.abs(betas))) if betas.size else 0.0
+    if max_beta > limits.betas_poor:
+        warn("betas", POOR, f"extreme body shape: |beta| up to {max_beta:.2f} (limit {limits.betas_poor:g}); the "
+             f"shape may have been pushed to fit inconsistent keypoints")
+
+    # frames
+    interpolated = np.asarray(interpolated, dtype=bool)
+    fraction = float(interpolated.mean()) if interpolated.size else 0.0
+    if fraction > limits.interpolated_poor:
+        severity = UNUSABLE if fraction > limits.interpolated_unusable else POOR
+        warn("interpolated", severity, f"{100 * fraction:.0f} % of the frames interpolated (torso seen by fewer than "
+             f"two views; limits {100 * limits.interpolated_poor:g} / {100 * limits.interpolated_unusable:g} %)")
+
+    verdict = max((w.severity for w in warnings), key=VERDICTS.index, default=GOOD)
+    measures = {
+        "views": {name: {"reprojection_px": float(median_px[c]), "body_px": float(size[c]),
+                         "relative": float(relative[c])} for c, name in enumerate(names)},
+        "bone_height_m": height, "limb_ratios": ratios, "max_abs_beta": max_beta, "interpolated_fraction": fraction,
+    }
+    return FitQuality(verdict=verdict, warnings=tuple(warnings), measures=measures)
