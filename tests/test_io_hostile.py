@@ -256,3 +256,65 @@ def test_zip_directory_naming_a_missing_member(tmp_path):
         archive.writestr("body.npy", b"not an array")
     with pytest.raises(ValueError, match=r"odd.npz: not a readable .npz file"):
         read_npz(tmp_path / "odd.npz")
+
+
+# --- the same through the command line: exit code 2, one line naming the file, nothing written ----------------------
+
+def run_cli(argv: list[str]) -> tuple[int, str]:
+    import contextlib
+    import io
+
+    from smplx_jax.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+        code = main(argv)
+    return code, err.getvalue()
+
+
+def bad_inputs(cameras: Cameras, folder: Path) -> dict[str, tuple[Path, Path, str]]:
+    """Name -> (calibration, keypoints, what the error line must contain), each with one bad file."""
+    good_calib = folder / "calib.json"
+    save_cameras(cameras, good_calib)
+    good_keypoints = folder / "keypoints.npz"
+    save_keypoints(make_keypoints(camera_names=cameras.names, num_frames=3), good_keypoints)
+    arrays = saved_arrays(folder)
+    cases = {}
+    (folder / "easymocap").mkdir()
+    write_easymocap(cameras, folder / "easymocap")
+    text = (folder / "easymocap" / "intri.yml").read_text()
+    (folder / "easymocap" / "intri.yml").write_text(text[: len(text) // 2])
+    cases["truncated intri.yml"] = (folder / "easymocap", good_keypoints, "intri.yml: ")
+    write_qualisys(cameras, folder / "calib.qca.txt")
+    text = (folder / "calib.qca.txt").read_text()
+    (folder / "calib.qca.txt").write_text(re.sub(r'radialDistortion3="[^"]*"', 'radialDistortion3="abc"', text))
+    cases["qca radialDistortion3=abc"] = (folder / "calib.qca.txt", good_keypoints, "radialDistortion3='abc'")
+    for name, change, message in [
+        ("body as strings", lambda a: {**a, "body": a["body"].astype(str)}, "body: dtype"),
+        ("fps of shape (2,)", lambda a: {**a, "fps": np.array([30.0, 30.0])}, "fps: shape (2,)"),
+        ("zero cameras", drop_cameras, "camera_names: no cameras found"),
+    ]:
+        path = folder / f"{name.replace(' ', '_')}.npz"
+        np.savez(path, **change(arrays))
+        cases[name] = (good_calib, path, f"{path.name}: {message}")
+    data = good_keypoints.read_bytes()
+    (folder / "cut.npz").write_bytes(data[: len(data) // 2])
+    cases["truncated keypoints"] = (good_calib, folder / "cut.npz", "cut.npz: not a readable .npz file")
+    (folder / "empty.toml").write_text("# no cameras\n[metadata]\nadjusted = false\n")
+    cases["calibration without cameras"] = (folder / "empty.toml", good_keypoints, "empty.toml: no cameras found")
+    return cases
+
+
+CLI_CASES = ["truncated intri.yml", "qca radialDistortion3=abc", "body as strings", "fps of shape (2,)",
+             "zero cameras", "truncated keypoints", "calibration without cameras"]
+
+
+@pytest.mark.parametrize("case", CLI_CASES)
+def test_fit_refuses_bad_input_in_one_line(cameras, tmp_path, case):
+    calib, keypoints, expected = bad_inputs(cameras, tmp_path)[case]
+    out = tmp_path / "out"
+    code, err = run_cli(["fit", "--calib", str(calib), "--keypoints", str(keypoints), "--out", str(out), "--quiet"])
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("smplx-jax fit: error: ") and expected in lines[0], lines[0]
+    assert not out.exists() or not any(out.iterdir()), "nothing may be written for bad input"
