@@ -11,6 +11,7 @@ its keypoints must reproject near them (a calibration of another rig, or cameras
 from __future__ import annotations
 
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -26,10 +27,13 @@ MIN_FRAMES_IN_VIEW = 0.5
 frames; fewer means the calibration does not see the fitted body."""
 IN_VIEW_MARGIN = 0.25
 """How far outside the image (as a fraction of its size) the pelvis may project and still count as in view."""
-REFUSE_MEDIAN_PX = 40.0
+REFUSE_FRACTION = 0.1
 """With detections: a view whose median distance between the reprojected fitted body landmarks and the confident
-detections exceeds both this and `REFUSE_FACTOR` times the fit's own median error in that view is refused."""
+detections exceeds this fraction of the detected body's size in that view (the median over frames of the larger side
+of its bounding box), `REFUSE_FACTOR` times the fit's own median error there, and `REFUSE_MIN_PX`, is refused. A
+camera of the rig exchanged with another, 120 degrees round, lands about 0.15 body sizes off."""
 REFUSE_FACTOR = 3.0
+REFUSE_MIN_PX = 5.0
 CHECK_CONFIDENCE = 0.5
 """Body detections at or above this confidence take part in the reprojection check."""
 NUM_BODY_LANDMARKS = 33
@@ -160,20 +164,33 @@ def reprojection_medians(cameras, landmarks: np.ndarray, detections: np.ndarray)
     return np.array([np.median(distance[c][used[c]]) if used[c].any() else np.nan for c in range(len(distance))])
 
 
+def detected_body_size(detections: np.ndarray) -> np.ndarray:
+    """(C,) pixels: per view, the median over frames of the larger side of the confident body detections' bounding
+    box (detections (C, F, 33, 3)); NaN where a view has none."""
+    confident = detections[..., 2] >= CHECK_CONFIDENCE  # (C, F, 33)
+    xy = np.where(confident[..., None], detections[..., :2], np.nan)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # frames or views with no confident detection
+        sides = np.nanmax(xy, axis=2) - np.nanmin(xy, axis=2)  # (C, F, 2)
+        return np.nanmedian(np.nanmax(sides, axis=-1), axis=1)
+
+
 def check_reprojection(cameras, landmarks: np.ndarray, detections: np.ndarray, fit_errors: np.ndarray, *,
                        calib: Path, keypoints: Path) -> np.ndarray:
     """The per-view medians of `reprojection_medians`; ValueError naming every view where the fitted body lands far
-    off the detections (over `REFUSE_MEDIAN_PX` and `REFUSE_FACTOR` times the fit's own error, `fit_errors (F, C)`)."""
+    off the detections: over `REFUSE_FRACTION` of the detected body's size, `REFUSE_FACTOR` times the fit's own
+    error there (`fit_errors (F, C)`) and `REFUSE_MIN_PX`."""
     medians = reprojection_medians(cameras, landmarks, detections)
+    size = detected_body_size(detections)
     with np.errstate(all="ignore"):
         recorded = np.array([np.nanmedian(fit_errors[:, c]) if np.isfinite(fit_errors[:, c]).any() else np.nan
                              for c in range(fit_errors.shape[1])])
-    limit = np.maximum(REFUSE_MEDIAN_PX, REFUSE_FACTOR * np.nan_to_num(recorded))
-    bad = [f"{name} {medians[c]:.0f} px (the fit recorded {recorded[c]:.1f} px)"
+    limit = np.maximum.reduce([np.full(len(medians), REFUSE_MIN_PX), REFUSE_FRACTION * np.nan_to_num(size),
+                               REFUSE_FACTOR * np.nan_to_num(recorded)])
+    bad = [f"{name} {medians[c]:.0f} px (the fit recorded {recorded[c]:.1f} px; at most {limit[c]:.0f} px expected)"
            for c, name in enumerate(cameras.names) if np.isfinite(medians[c]) and medians[c] > limit[c]]
     if bad:
         raise ValueError(f"with the calibration {calib}, the fitted body reprojects far from the detections of "
-                         f"{keypoints}: median {'; '.join(bad)}; expected at most {REFUSE_MEDIAN_PX:.0f} px or "
-                         f"{REFUSE_FACTOR:g} x the fit's error: this is not the calibration the fit was made with "
+                         f"{keypoints}: median {'; '.join(bad)}; this is not the calibration the fit was made with "
                          "(or its cameras are in another order)")
     return medians
