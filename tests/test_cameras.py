@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from smplx_jax.cameras import Cameras, project, undistort_points
+from smplx_jax.cameras import Cameras, project, project_np, undistort_points
 from smplx_jax.cameras._cameras import undistort_pixels_np
 
 PROJECT_TOL_PX = 1e-3  # the issue's bound against cv2.projectPoints
@@ -57,6 +57,22 @@ def test_project_matches_opencv(cameras):
         expected_depth = points @ np.asarray(cameras.R[c])[2] + np.asarray(cameras.t[c])[2]
         np.testing.assert_allclose(depth[c], expected_depth, atol=1e-12, err_msg=f"depth, camera {c}")
         assert np.all(depth[c] > 0)
+
+
+@pytest.mark.parametrize("batch", [(), (1,), (3, 2)])
+def test_project_np_matches_opencv(cameras, batch):
+    """The NumPy twin (used outside traced code) against cv2.projectPoints, for batched points."""
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-1, 1, batch + (9, 3)) * [0.8, 0.8, 1.0] + [0, 0, 1]
+    pixels, depth = project_np(cameras, points)
+    assert pixels.shape == batch + (3, 9, 2) and depth.shape == batch + (3, 9)
+    flat = points.reshape(-1, 3)
+    for c in range(cameras.num_cameras):
+        rvec, _ = cv2.Rodrigues(np.asarray(cameras.R[c]))
+        expected, _ = cv2.projectPoints(flat, rvec, np.asarray(cameras.t[c]), np.asarray(cameras.K[c]),
+                                        np.asarray(cameras.dist[c]))
+        got = np.moveaxis(pixels, -3, 0)[c].reshape(-1, 2)
+        np.testing.assert_allclose(got, expected[:, 0], atol=PROJECT_TOL_PX, err_msg=f"pixels, camera {c}")
 
 
 @pytest.mark.parametrize("batch", [(), (1,), (3, 2)])

@@ -78,15 +78,20 @@ def _per_camera(array: Array, batch_ndim: int) -> Array:
     return array.reshape((1,) * batch_ndim + (array.shape[0], 1) + array.shape[1:])
 
 
-def distort_normalized(xy: Float[Array, "*b 2"], dist: Float[Array, "*b 5"]) -> Float[Array, "*b 2"]:
-    """OpenCV's radial-tangential distortion of normalised coordinates (`dist` broadcast against `xy`, same rank)."""
+def _distorted_xy(xy, dist):
+    """The distorted (x, y) of OpenCV's radial-tangential model; plain arithmetic, so it serves jnp and NumPy."""
     x, y = xy[..., 0], xy[..., 1]
     k1, k2, p1, p2, k3 = (dist[..., i] for i in range(NUM_DISTORTION))
     r2 = x * x + y * y
     radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
     x_d = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     y_d = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    return jnp.stack([x_d, y_d], axis=-1)
+    return x_d, y_d
+
+
+def distort_normalized(xy: Float[Array, "*b 2"], dist: Float[Array, "*b 5"]) -> Float[Array, "*b 2"]:
+    """OpenCV's radial-tangential distortion of normalised coordinates (`dist` broadcast against `xy`, same rank)."""
+    return jnp.stack(_distorted_xy(xy, dist), axis=-1)
 
 
 def _apply_intrinsics(xy: Float[Array, "*b 2"], K: Float[Array, "*b 3 3"]) -> Float[Array, "*b 2"]:
@@ -129,8 +134,32 @@ def project(cameras: Cameras,
     return _apply_intrinsics(xy_distorted, _per_camera(cameras.K, batch_ndim)), depth
 
 
+def project_np(cameras: Cameras, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """NumPy (float64) twin of :func:`project` for code outside traced functions (no compilation): the same formulas,
+    the same shapes: points `(*b, N, 3)` -> pixels `(*b, C, N, 2)`, depth `(*b, C, N)`."""
+    points = np.asarray(points, np.float64)
+    batch_ndim = points.ndim - 2
+    R, t = np.asarray(cameras.R, np.float64), np.asarray(cameras.t, np.float64)
+    K, dist = np.asarray(cameras.K, np.float64), np.asarray(cameras.dist, np.float64)
+
+    def per_camera(array):
+        return array.reshape((1,) * batch_ndim + (array.shape[0], 1) + array.shape[1:])
+
+    # x_cam[..., c, n, i] = sum_j R[c, i, j] points[..., n, j] + t[c, i]
+    x_cam = np.einsum("cij,...nj->...cni", R, points) + per_camera(t)
+    depth = x_cam[..., 2]
+    safe_depth = np.where(depth == 0, 1.0, depth)
+    xy = x_cam[..., :2] / safe_depth[..., None]
+    x_d, y_d = _distorted_xy(xy, per_camera(dist))
+    K = per_camera(K)
+    pixels = np.stack([K[..., 0, 0] * x_d + K[..., 0, 1] * y_d + K[..., 0, 2],
+                       K[..., 1, 0] * x_d + K[..., 1, 1] * y_d + K[..., 1, 2]], axis=-1)
+    return pixels, depth
+
+
 project_jit = jax.jit(project)
-"""`project` compiled once (shared by every caller that projects NumPy arrays outside a traced function)."""
+"""`project` compiled once (for callers that project JAX arrays outside a traced function; NumPy code uses
+:func:`project_np`)."""
 
 
 @eqx.filter_jit

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-from smplx_jax.cameras._cameras import Cameras, project_jit, undistort_pixels_np
+from smplx_jax.cameras._cameras import Cameras, project_np, undistort_pixels_np
 
 MIN_VIEWS = 2
 INLIER_PX = 20.0
@@ -198,5 +198,5 @@ def _depth(cameras: Cameras, points: np.ndarray) -> np.ndarray:
 
 def _reprojection_error(cameras: Cameras, points: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     """Pixel distance (..., C, N) of points (..., N, 3) reprojected into every camera from pixels (C, N, 2)."""
-    projected, _ = project_jit(cameras, np.nan_to_num(points))
-    return np.linalg.norm(np.asarray(projected, np.float64) - pixels, axis=-1)
+    projected, _ = project_np(cameras, np.nan_to_num(points))
+    return np.linalg.norm(projected - pixels, axis=-1)

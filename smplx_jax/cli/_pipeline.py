@@ -182,25 +182,6 @@ def fit_params(result) -> dict:
     return params
 
 
-def write_glb(path: Path, model, params: dict, fps: float) -> None:
-    """An animated skinned GLB of the fit (rest mesh of the fitted shape, poses as joint rotations)."""
-    import numpy as np
-
-    from smplx_jax.io import full_pose, save_animated_glb
-
-    betas = params["betas"]
-    shapedirs = np.asarray(model.shapedirs, np.float64)
-    # vck,k->vc: shape blend offsets of the fitted betas
-    rest = np.asarray(model.v_template, np.float64) + np.einsum("vck,k->vc", shapedirs, betas)
-    rest_joints = np.asarray(model.J_regressor, np.float64) @ rest
-    means = {} if model.flat_hand_mean else {"hand_mean_left": np.asarray(model.hand_mean_left),
-                                            "hand_mean_right": np.asarray(model.hand_mean_right)}
-    poses = full_pose(params, **means)
-    save_animated_glb(path, rest_vertices=rest, faces=np.asarray(model.faces), rest_joints=rest_joints,
-                      parents=np.asarray(model.parents), weights=np.asarray(model.weights), poses=poses,
-                      transl=params["transl"], fps=fps)
-
-
 def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, glb: bool = False,
                   calibration: bool = True, extra_files: dict | None = None) -> list[Path]:
     """Write DIR/fit.npz, DIR/amass.npz, DIR/calibration.json (the cameras used) and optionally DIR/fit.glb.
@@ -212,7 +193,7 @@ def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, gl
 
     import numpy as np
 
-    from smplx_jax.io import atomic_write, save_amass, save_cameras, save_fit
+    from smplx_jax.io import atomic_write, save_amass, save_cameras, save_fit, save_fit_glb
 
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: is a file; expected a folder")
@@ -227,13 +208,17 @@ def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, gl
             model_sha256=result.model_sha256,
             extra={"interpolated": np.asarray(result.interpolated, bool), "swapped": np.asarray(result.swapped, bool),
                    "frame_index": frame_start + np.arange(result.num_frames)}),
-        "amass.npz": lambda path: save_amass(path, params=params, gender=GENDER, fps=result.fps, **means),
+        "amass.npz": lambda path: save_amass(path, params=params, gender=GENDER, fps=result.fps,
+                                             model_name=result.model_name, model_sha256=result.model_sha256,
+                                             **means),
         **(extra_files or {}),
     }
     if calibration:
         writers["calibration.json"] = lambda path: save_cameras(cameras, path)
     if glb:
-        writers["fit.glb"] = lambda path: write_glb(path, model, params, result.fps)
+        writers["fit.glb"] = lambda path: save_fit_glb(  # the same GLB as `smplx-jax export --glb`
+            path, {"params": params, "fps": result.fps, "model_name": result.model_name,
+                   "model_sha256": result.model_sha256}, model)
     with contextlib.ExitStack() as stack:
         for name, writer in writers.items():
             writer(stack.enter_context(atomic_write(out / name)))

@@ -13,7 +13,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
-from smplx_jax.cameras import Cameras, project_jit
+from smplx_jax.cameras import Cameras, project_np
 from smplx_jax.fitting._cache import enable_compilation_cache
 from smplx_jax.fitting._config import FitConfig
 from smplx_jax.fitting._posing import FrameConstants
@@ -231,8 +231,8 @@ def posed_keypoints(constants: FrameConstants, layout: Layout, base: Float[Array
 
 def reprojection_error(cameras: Cameras, body_3d: np.ndarray, body_2d: np.ndarray, threshold: float) -> np.ndarray:
     """(F, C) mean pixel distance between projected model body keypoints and confident detections."""
-    projected, _ = project_jit(cameras, jnp.asarray(body_3d))  # (F, C, 33, 2)
-    error = np.linalg.norm(np.asarray(projected) - np.moveaxis(body_2d[..., :2], 0, 1), axis=-1)
+    projected, _ = project_np(cameras, body_3d)  # (F, C, 33, 2)
+    error = np.linalg.norm(projected - np.moveaxis(body_2d[..., :2], 0, 1), axis=-1)
     seen = np.moveaxis(body_2d[..., 2], 0, 1) > threshold
     count = seen.sum(-1)
     total = np.where(seen, error, 0.0).sum(-1)

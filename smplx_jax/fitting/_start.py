@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import warnings
 
-import jax.numpy as jnp
 import numpy as np
 
-from smplx_jax.cameras import Cameras, project_jit, triangulate, triangulate_leave_one_out
+from smplx_jax.cameras import Cameras, project_np, triangulate, triangulate_leave_one_out
 from smplx_jax.fitting._posing import KeypointTable
-from smplx_jax.model import PointModel, matrix_to_axis_angle
+from smplx_jax.model import PointModel
 
 BODY_SWAP = np.array([0, 4, 5, 6, 1, 2, 3, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17, 20, 19, 22, 21, 24, 23,
                       26, 25, 28, 27, 30, 29, 32, 31])
@@ -45,8 +44,8 @@ def quiet_nanmedian(values: np.ndarray, axis: int) -> np.ndarray:
 
 def _view_error(camera: Cameras, points: np.ndarray, body: np.ndarray) -> np.ndarray:
     """Median reprojection error (px) of one view's confident body landmarks per frame: (F,), NaN if < 6 seen."""
-    projected, _ = project_jit(camera, jnp.asarray(np.nan_to_num(points)))
-    error = np.linalg.norm(np.asarray(projected)[:, 0] - body[..., :2], axis=-1)
+    projected, _ = project_np(camera, np.nan_to_num(points))
+    error = np.linalg.norm(projected[:, 0] - body[..., :2], axis=-1)
     seen = (body[..., 2] > 0.5) & np.all(np.isfinite(points), axis=-1)
     error = np.where(seen, error, np.nan)
     return quiet_nanmedian(np.where(seen.sum(-1, keepdims=True) >= 6, error, np.nan), axis=-1)
@@ -283,6 +282,14 @@ def procrustes(source: np.ndarray, target: np.ndarray, weights: np.ndarray) -> t
     return rotation, mu_t - rotation @ mu_s
 
 
+def axis_angles(rotations: np.ndarray) -> np.ndarray:
+    """(F, 3) axis-angle vectors of rotation matrices (F, 3, 3), by OpenCV's Rodrigues (NumPy: nothing compiles)."""
+    import cv2
+
+    return np.array([cv2.Rodrigues(np.ascontiguousarray(r, np.float64))[0].ravel() for r in rotations]
+                    ).reshape(len(rotations), 3)
+
+
 def place_globally(rest_body: np.ndarray, pelvis: np.ndarray, points: np.ndarray, confidence: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame global orientation and translation from the torso (Procrustes), interpolated where it is unseen.
@@ -312,7 +319,7 @@ def place_globally(rest_body: np.ndarray, pelvis: np.ndarray, points: np.ndarray
         rotations[f] = rotation
         transl[f] = offset - pelvis + rotation @ pelvis
         placed[f] = True
-    orient = np.array(matrix_to_axis_angle(jnp.asarray(rotations)), np.float64)  # a writable copy
+    orient = axis_angles(rotations)
     if placed.any() and not placed.all():
         frames = np.arange(num_frames)
         nearest = np.array([frames[placed][np.argmin(np.abs(frames[placed] - f))] for f in frames])

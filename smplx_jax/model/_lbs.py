@@ -6,6 +6,8 @@ Index letters in einsums: v vertices, c xyz, k blend-shape components, j joints,
 
 from __future__ import annotations
 
+from typing import Any
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -97,19 +99,24 @@ def rigid_transforms(
     offsets = jnp.concatenate(
         [rest_joints[..., :1, :], rest_joints[..., 1:, :] - rest_joints[..., parent_index, :]], axis=-2
     )
-    # each joint's world transform, filled in level by level (a joint's parent lies on the level above)
-    joint_r: dict[int, Array] = {0: rotations[..., 0, :, :]}
-    joint_t: dict[int, Array] = {0: offsets[..., 0, :]}
+    # each joint's world transform, level by level (a joint's parent lies on a level above): the levels done so far
+    # sit side by side in `done_r`/`done_t`, `position[j]` is joint j's place there. A handful of whole-level
+    # operations per level (not one slice per joint) keeps the traced program small: it is inlined many times.
+    position = {0: 0}
+    done_r, done_t = rotations[..., :1, :, :], offsets[..., :1, :]
     for joints, joint_parents in _levels(parents):
-        parent_r = jnp.stack([joint_r[p] for p in joint_parents], axis=-3)
-        parent_t = jnp.stack([joint_t[p] for p in joint_parents], axis=-2)
-        # G_j = G_parent @ [R_j | offset_j]
-        new_r = parent_r @ rotations[..., joints, :, :]
-        new_t = jnp.einsum("...jab,...jb->...ja", parent_r, offsets[..., joints, :]) + parent_t
-        for i, j in enumerate(joints):
-            joint_r[j], joint_t[j] = new_r[..., i, :, :], new_t[..., i, :]
-    global_r = jnp.stack([joint_r[j] for j in range(num_joints)], axis=-3)
-    global_t = jnp.stack([joint_t[j] for j in range(num_joints)], axis=-2)
+        at = np.array([position[p] for p in joint_parents])
+        parent_r, parent_t = jnp.take(done_r, at, axis=-3), jnp.take(done_t, at, axis=-2)
+        # G_j = G_parent @ [R_j | offset_j], as products and sums: 3x3 blocks, and XLA's CPU dot emitter mis-shapes
+        # these batched products when vmap adds batch axes
+        rotation, offset = jnp.take(rotations, joints, axis=-3), jnp.take(offsets, joints, axis=-2)
+        new_r = (parent_r[..., :, :, None] * rotation[..., None, :, :]).sum(axis=-2)
+        new_t = (parent_r * offset[..., None, :]).sum(axis=-1) + parent_t
+        position.update({int(j): done_r.shape[-3] + i for i, j in enumerate(joints)})
+        done_r = jnp.concatenate([done_r, new_r], axis=-3)
+        done_t = jnp.concatenate([done_t, new_t], axis=-2)
+    order = np.array([position[j] for j in range(num_joints)])
+    global_r, global_t = jnp.take(done_r, order, axis=-3), jnp.take(done_t, order, axis=-2)
     skin_t = global_t - jnp.einsum("...jab,...jb->...ja", global_r, rest_joints)
     return global_t, global_r, skin_t
 
@@ -220,31 +227,33 @@ def select_points(model: SMPLXModel, vertex_ids: tuple[int, ...] | np.ndarray = 
     rows_extra = inverse[: extra.size]
     rows_lmk = inverse[extra.size : extra.size + lmk_ids.size].reshape(lmk_ids.shape)
     rows_points = inverse[extra.size + lmk_ids.size :]
-    directions = jnp.concatenate([model.shapedirs, model.exprdirs], axis=-1)
-    weights = model.weights[needed]
+    traced = isinstance(model.weights, jax.core.Tracer)
+    # An untraced model is reduced in NumPy (host arrays, nothing compiles: eager jnp on these large arrays costs a
+    # compilation per operation); a traced one with jnp, keeping the skinning weights dense.
+    xp: Any = jnp if traced else np
+    dtype = model.dtype
+    directions = xp.concatenate([xp.asarray(model.shapedirs), xp.asarray(model.exprdirs)], axis=-1)
+    weights = xp.asarray(model.weights)[needed]
     # (486, V*3) -> the chosen vertices' (N, 3, 486)
-    posedirs: Float[Array, "N 3 486"] | None = jnp.transpose(
-        model.posedirs.reshape(_tables.NUM_POSE_BASIS, model.num_vertices, 3)[:, needed], (1, 2, 0)
-    )
-    weight_joints: Int[Array, "N W"]
-    weight_values: Float[Array, "N W"]
-    if isinstance(weights, jax.core.Tracer):  # traced model: keep everything dense
-        weight_joints = jnp.broadcast_to(jnp.arange(weights.shape[1]), weights.shape)
-        weight_values = weights
+    posedirs = xp.transpose(
+        xp.asarray(model.posedirs).reshape(_tables.NUM_POSE_BASIS, model.num_vertices, 3)[:, needed], (1, 2, 0))
+    if traced:
+        weight_joints: Int[Array, "N W"] = jnp.broadcast_to(jnp.arange(weights.shape[1]), weights.shape)
+        weight_values: Float[Array, "N W"] = weights
+        kept_posedirs: Float[Array, "N 3 486"] | None = posedirs
     else:
-        dense = np.asarray(weights)
-        width = max(int((dense != 0).sum(1).max()), 1)
-        order = np.argsort(-np.abs(dense), axis=1)[:, :width]
+        width = max(int((weights != 0).sum(1).max()), 1)
+        order = np.argsort(-np.abs(weights), axis=1)[:, :width]
         weight_joints = jnp.asarray(order, jnp.int32)
-        weight_values = jnp.asarray(np.take_along_axis(dense, order, axis=1), weights.dtype)
-        if not np.any(np.asarray(posedirs)):
-            posedirs = None
+        weight_values = jnp.asarray(np.take_along_axis(weights, order, axis=1), dtype)
+        kept_posedirs = jnp.asarray(posedirs, dtype) if np.any(posedirs) else None
+    regressor, template = xp.asarray(model.J_regressor), xp.asarray(model.v_template)
     return PointModel(
-        joint_template=model.J_regressor @ model.v_template,
-        joint_dirs=jnp.einsum("jv,vck->jck", model.J_regressor, directions),
-        v_template=model.v_template[needed],
-        dirs=directions[needed],
-        posedirs=posedirs,
+        joint_template=jnp.asarray(regressor @ template, dtype),
+        joint_dirs=jnp.asarray(xp.einsum("jv,vck->jck", regressor, directions), dtype),
+        v_template=jnp.asarray(template[needed], dtype),
+        dirs=jnp.asarray(directions[needed], dtype),
+        posedirs=kept_posedirs,
         weight_joints=weight_joints,
         weight_values=weight_values,
         hand_components_left=model.hand_components_left,
