@@ -62,11 +62,13 @@ and Motor Control of Human Movement, segment lengths after Drillis and Contini);
 class QualityLimits:
     """Limits of the quality gate (module docstring). Fractions are of the body's size in a view, in pixels."""
 
-    reprojection_poor: float = 0.03
-    """A view whose median reprojection error exceeds this fraction of the body's size is poor (clean synthetic
-    and real fits: 0.01-0.02)."""
+    reprojection_poor: float = 0.04
+    """A view whose median reprojection error exceeds this fraction of the body's size is poor. Measured on clean
+    fits: synthetic with 2.5 px noise and 5 % outliers 0.013-0.017, with 10 px noise 0.020-0.029; the real Pose2Sim
+    sequence 0.012-0.014."""
     reprojection_unusable: float = 0.06
-    """... and above this it is unusable (two cameras' rotations swapped: 0.05-0.10; image size halved: 0.1-0.6)."""
+    """... and above this it is unusable (measured: two cameras' rotations swapped 0.05-0.10 in the synthetic and
+    0.12-0.56 in the real sequence; image size halved 0.12-0.65)."""
     view_outlier_factor: float = 3.0
     """A view whose relative error is this many times the median of the other views' (and above
     `reprojection_poor`) is named as probably mis-calibrated or mis-paired."""
