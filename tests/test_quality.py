@@ -144,3 +144,16 @@ def test_json_round_trip():
     assert back.verdict == quality.verdict == "poor" and back.warnings == quality.warnings
     assert back.measures["views"]["cam3"]["body_px"] is None  # NaN is written as null
     assert back.measures["max_abs_beta"] == pytest.approx(11.0)
+
+
+def test_the_verdict_rides_in_fit_npz(tmp_path):
+    """What the CLI is to write: save_fit(..., extra={"quality": np.array(quality.to_json())}) -> extra/quality."""
+    from smplx_jax.io import load_fit, save_fit
+    from test_io_results import fit_kwargs
+
+    quality = assess_fit(**fit_outputs(interpolated=np.arange(NUM_FRAMES) < 3))
+    save_fit(tmp_path / "fit.npz", **fit_kwargs(extra={"quality": np.array(quality.to_json())}))
+    with np.load(tmp_path / "fit.npz", allow_pickle=False) as data:
+        assert "extra/quality" in data.files
+    back = FitQuality.from_json(load_fit(tmp_path / "fit.npz")["extra"]["quality"])
+    assert back.verdict == "poor" and back.warnings == quality.warnings
