@@ -99,24 +99,20 @@ def rigid_transforms(
     offsets = jnp.concatenate(
         [rest_joints[..., :1, :], rest_joints[..., 1:, :] - rest_joints[..., parent_index, :]], axis=-2
     )
-    # each joint's world transform, level by level (a joint's parent lies on a level above): the levels done so far
-    # sit side by side in `done_r`/`done_t`, `position[j]` is joint j's place there. A handful of whole-level
+    # each joint's world transform, level by level (a joint's parent lies on the level above): every level updates
+    # the whole (J, 3, 3) stack from its parents' rows and keeps its own joints' rows. A handful of whole-stack
     # operations per level (not one slice per joint) keeps the traced program small: it is inlined many times.
-    position = {0: 0}
-    done_r, done_t = rotations[..., :1, :, :], offsets[..., :1, :]
-    for joints, joint_parents in _levels(parents):
-        at = np.array([position[p] for p in joint_parents])
-        parent_r, parent_t = jnp.take(done_r, at, axis=-3), jnp.take(done_t, at, axis=-2)
-        # G_j = G_parent @ [R_j | offset_j], as products and sums: 3x3 blocks, and XLA's CPU dot emitter mis-shapes
-        # these batched products when vmap adds batch axes
-        rotation, offset = jnp.take(rotations, joints, axis=-3), jnp.take(offsets, joints, axis=-2)
-        new_r = (parent_r[..., :, :, None] * rotation[..., None, :, :]).sum(axis=-2)
-        new_t = (parent_r * offset[..., None, :]).sum(axis=-1) + parent_t
-        position.update({int(j): done_r.shape[-3] + i for i, j in enumerate(joints)})
-        done_r = jnp.concatenate([done_r, new_r], axis=-3)
-        done_t = jnp.concatenate([done_t, new_t], axis=-2)
-    order = np.array([position[j] for j in range(num_joints)])
-    global_r, global_t = jnp.take(done_r, order, axis=-3), jnp.take(done_t, order, axis=-2)
+    parent_all = np.array((0,) + tuple(parents[1:]))
+    global_r, global_t = rotations, offsets  # the root's rows are final; the others are filled in level by level
+    for joints, _ in _levels(parents):
+        on_level = np.zeros(num_joints, bool)
+        on_level[joints] = True
+        parent_r, parent_t = jnp.take(global_r, parent_all, axis=-3), jnp.take(global_t, parent_all, axis=-2)
+        # G_j = G_parent @ [R_j | offset_j]
+        new_r = parent_r @ rotations
+        new_t = jnp.einsum("...jab,...jb->...ja", parent_r, offsets) + parent_t
+        global_r = jnp.where(on_level[:, None, None], new_r, global_r)
+        global_t = jnp.where(on_level[:, None], new_t, global_t)
     skin_t = global_t - jnp.einsum("...jab,...jb->...ja", global_r, rest_joints)
     return global_t, global_r, skin_t
 
