@@ -190,3 +190,32 @@ def test_out_under_a_file_fails_before_fitting(demo, tmp_path, monkeypatch, comm
     _one_error_line(code, stderr, f"--out {out}", f"lies under {blocker}, which is a file", command=command)
     assert not calls, "the fit ran before the output folder was checked"
     assert blocker.read_text() == "not a folder"
+
+
+def test_unusable_fit_is_flagged_and_exits_3(demo, tmp_path):
+    """Two cameras' rotations exchanged: the fit is written but flagged unusable in fit.npz, the summary says so and
+    the exit code is 3; `--accept-poor` exits 0 with the same flag."""
+    import json
+
+    from smplx_jax.io import load_fit
+
+    cameras = load_cameras(demo["folder"] / "calibration.json")
+    rotations = np.asarray(cameras.R).copy()
+    rotations[[0, 1]] = rotations[[1, 0]]
+    save_cameras(Cameras(cameras.names, cameras.image_size, cameras.K, cameras.dist, rotations, cameras.t),
+                 tmp_path / "calib.json")
+    argv = ["fit", "--calib", str(tmp_path / "calib.json"), "--keypoints", str(demo["folder"] / "keypoints.npz"),
+            "--quiet"]
+    code, stdout, stderr = run_cli([*argv, "--out", str(tmp_path / "out")])
+    assert code == 3, stderr
+    assert "fit quality: unusable" in stdout
+    assert stderr.strip().splitlines()[-1].startswith("smplx-jax fit: error: the fit is unusable")
+    quality = json.loads(str(load_fit(tmp_path / "out" / "fit.npz")["extra"]["quality"]))
+    assert quality["verdict"] == "unusable" and quality["warnings"]
+    code, stdout, _ = run_cli([*argv, "--out", str(tmp_path / "accepted"), "--accept-poor"])
+    assert code == 0 and "fit quality: unusable" in stdout
+
+
+def test_good_fit_says_so(fitted):
+    _, stdout = fitted
+    assert "fit quality: good" in stdout

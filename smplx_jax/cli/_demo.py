@@ -232,7 +232,8 @@ def run_synthetic(args: argparse.Namespace) -> int:
 
     import smplx_jax
     from smplx_jax.cli._fit import fit_config
-    from smplx_jax.cli._pipeline import as_dtype, check_out_dir, fit_and_write, fit_params, parts_text, summary
+    from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, fit_and_write, fit_params, parts_text,
+                                         quality_exit_code, summary)
     from smplx_jax.cli._posing import pose_sequence
     from smplx_jax.evaluation import evaluate, format_table, save_ground_truth, synthetic_sequence
     from smplx_jax.io import atomic_write, save_cameras, save_keypoints
@@ -282,7 +283,7 @@ def run_synthetic(args: argparse.Namespace) -> int:
     print("wrote " + ", ".join(str(path) for path in [*fitted.written, *written]))
     print(f"demo finished in {time.perf_counter() - began:.1f} s. Next: smplx-jax eval --fit {args.out}/fit.npz "
           f"--gt {args.out}/gt.npz")
-    return 0
+    return quality_exit_code(fitted, accept_poor=args.accept_poor, command="demo")
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -354,7 +355,7 @@ def run_real(args: argparse.Namespace) -> int:
     from smplx_jax.cameras import triangulate
     from smplx_jax.cli._fit import fit_config
     from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, fit_and_write, fit_cameras, fit_params,
-                                         parts_text, summary)
+                                         parts_text, quality_exit_code, summary)
     from smplx_jax.cli._posing import pose_sequence
     from smplx_jax.cli._run import detect_cached
     from smplx_jax.detect import parse_frame_range
@@ -420,7 +421,7 @@ def run_real(args: argparse.Namespace) -> int:
     print("wrote " + ", ".join(str(path) for path in written))
     print(f"demo finished in {time.perf_counter() - began:.1f} s (detections are cached in {args.out}; a second run "
           "skips detection)")
-    return 0
+    return quality_exit_code(fitted, accept_poor=args.accept_poor, command="demo")
 
 
 def _px(value) -> str:

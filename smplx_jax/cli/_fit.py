@@ -25,6 +25,8 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
                         help="temporal smoothness as a multiple of the default weights (1 default, 0 none)")
     parser.add_argument("--glb", action="store_true", help="also write DIR/fit.glb, an animated skinned mesh")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.add_argument("--accept-poor", action="store_true",
+                        help="exit 0 even when the quality gate calls the fit unusable (exit code 3 otherwise)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,13 +66,14 @@ def fit_config(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     import smplx_jax
-    from smplx_jax.cli._pipeline import check_out_dir, fit_and_write, load_inputs, report
+    from smplx_jax.cli._pipeline import check_out_dir, fit_and_write, load_inputs, quality_exit_code, report
 
     config = fit_config(args)
     cameras, keypoints, start = load_inputs(args.calib, args.keypoints, frames=args.frames, cameras=args.cameras,
                                             by_order=args.by_order)
     check_out_dir(args.out)
     model = smplx_jax.load_model(args.model)
-    report(fit_and_write(model, cameras, keypoints, config, args.out, frame_start=start, glb=args.glb,
-                         quiet=args.quiet), config)
-    return 0
+    fitted = fit_and_write(model, cameras, keypoints, config, args.out, frame_start=start, glb=args.glb,
+                           quiet=args.quiet)
+    report(fitted, config)
+    return quality_exit_code(fitted, accept_poor=args.accept_poor, command="fit")

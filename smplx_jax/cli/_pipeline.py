@@ -36,6 +36,8 @@ def check_out_dir(out: Path, *, option: str = "--out") -> None:
     Raises ValueError naming the option when ``out`` (or a folder above it) is a file, or when it cannot be
     created or written to.
     """
+    from smplx_jax.io._atomic import TEMP_PREFIX
+
     for parent in (out, *out.parents):
         if parent.exists():
             if not parent.is_dir():
@@ -44,7 +46,8 @@ def check_out_dir(out: Path, *, option: str = "--out") -> None:
             break
     try:
         out.mkdir(parents=True, exist_ok=True)
-        descriptor, probe = tempfile.mkstemp(dir=out, prefix=".smplx-jax-write-check-")
+        # named like atomic_write's temporary files, so a run killed right here leaves nothing the next one keeps
+        descriptor, probe = tempfile.mkstemp(dir=out, prefix=f"{TEMP_PREFIX}{os.getpid()}.", suffix=".write-check")
         os.close(descriptor)
         os.unlink(probe)
     except OSError as error:
@@ -207,7 +210,8 @@ def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, gl
             camera_names=result.camera_names, fps=result.fps, model_name=result.model_name,
             model_sha256=result.model_sha256,
             extra={"interpolated": np.asarray(result.interpolated, bool), "swapped": np.asarray(result.swapped, bool),
-                   "frame_index": frame_start + np.arange(result.num_frames)}),
+                   "frame_index": frame_start + np.arange(result.num_frames),
+                   "quality": np.array(result.quality.to_json())}),
         "amass.npz": lambda path: save_amass(path, params=params, gender=GENDER, fps=result.fps,
                                              model_name=result.model_name, model_sha256=result.model_sha256,
                                              **means),
@@ -244,6 +248,7 @@ def summary(result, seconds: float, *, parts: str) -> str:
     shown = ", ".join(str(f) for f in interpolated[:10]) + (" ..." if len(interpolated) > 10 else "")
     lines.append(f"interpolated frames (torso not seen by two views): "
                  f"{f'{len(interpolated)} ({shown})' if len(interpolated) else 'none'}")
+    lines.append(str(result.quality))
     return "\n".join(lines)
 
 
@@ -282,3 +287,20 @@ def report(run: FitRun, config, *, before: tuple[Path, ...] = (), after: tuple[P
     """Print the fit's summary and the files written (``before`` and ``after`` the fit's own)."""
     print(summary(run.result, run.seconds, parts=parts_text(config)))
     print("wrote " + ", ".join(str(path) for path in [*before, *run.written, *after]))
+
+
+UNUSABLE_EXIT_CODE = 3
+"""Exit code of a command whose fit the quality gate calls unusable (2 is bad input); its files are written and
+flagged (``extra/quality`` in fit.npz) so they can be inspected."""
+
+
+def quality_exit_code(run: FitRun, *, accept_poor: bool, command: str) -> int:
+    """0, or ``UNUSABLE_EXIT_CODE`` with one line on stderr when the quality gate calls the fit unusable and
+    ``--accept-poor`` was not given."""
+    quality = run.result.quality
+    if quality.usable or accept_poor:
+        return 0
+    print(f"smplx-jax {command}: error: the fit is unusable by the quality gate (see 'fit quality' above; its files "
+          "are written, flagged in fit.npz extra/quality); check the calibration and keypoints, or pass "
+          "--accept-poor to exit 0", file=sys.stderr)
+    return UNUSABLE_EXIT_CODE

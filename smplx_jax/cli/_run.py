@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     import smplx_jax
     from smplx_jax.cli import _render as render
     from smplx_jax.cli._fit import fit_config
-    from smplx_jax.cli._pipeline import check_out_dir, fit_and_write, fit_cameras, report
+    from smplx_jax.cli._pipeline import check_out_dir, fit_and_write, fit_cameras, quality_exit_code, report
     from smplx_jax.detect import parse_frame_range
     from smplx_jax.io import load_cameras
 
@@ -103,10 +103,10 @@ def run(args: argparse.Namespace) -> int:
                            quiet=args.quiet)
     report(fitted, config, before=(args.out / "keypoints.npz",))
     if args.no_video:
-        return 0
+        return quality_exit_code(fitted, accept_poor=args.accept_poor, command="run")
     rendered = render.render_fit(args.out / "fit.npz", args.out / "calibration.json", list(args.videos),
                                  out=args.out / "overlay.mp4", png=args.out / "overlay.png", start=start,
                                  keypoints=args.out / "keypoints.npz", keypoints_start=start, model=args.model,
                                  quiet=args.quiet)
     print("wrote " + ", ".join(str(path) for path in rendered.written))
-    return 0
+    return quality_exit_code(fitted, accept_poor=args.accept_poor, command="run")  # the overlay shows what went wrong
