@@ -24,9 +24,8 @@ from smplx_jax.fitting._start import (
     repair_swaps,
     rest_landmarks_affine,
 )
-from smplx_jax.fitting._problem import keypoint_table
 from smplx_jax.evaluation import synthetic_sequence
-from smplx_jax.landmarks import KIND_POINT, LandmarkSelector, keypoint_map
+from smplx_jax.landmarks import KIND_POINT, KeypointTable, keypoint_map
 
 RIGID_TOL = 1e-9
 """Procrustes and placement on exact data (float64)."""
@@ -187,7 +186,7 @@ def body_model_parts(model):
     body = np.arange(33)
     vertex_ids = np.unique(table.vertices[body[table.kind[body] == KIND_POINT]].reshape(-1))
     points_model = smplx_jax.select_points(model, vertex_ids)
-    return points_model, LandmarkSelector.build(table, vertex_ids, body), smplx_jax.BodyParams.zeros(model)
+    return points_model, KeypointTable.build(table, vertex_ids, body, jnp.float64), smplx_jax.BodyParams.zeros(model)
 
 
 def body_landmarks_rest(points_model, body_fn, betas, template):
@@ -201,7 +200,7 @@ def affine_rest(model, points_model):
     table = keypoint_map(model)
     body = np.arange(33)
     vertex_ids = np.unique(table.vertices[body[table.kind[body] == KIND_POINT]].reshape(-1))
-    return rest_landmarks_affine(points_model, keypoint_table(table, vertex_ids, body, np.float64))
+    return rest_landmarks_affine(points_model, KeypointTable.build(table, vertex_ids, body, np.float64))
 
 
 def test_rest_landmarks_are_affine_in_the_betas(model):

@@ -9,7 +9,7 @@ from smplx_jax.fitting._cache import CACHE_ENV, enable_compilation_cache
 from smplx_jax.fitting._config import DEFAULT_BODY_WEIGHTS, FitConfig
 from smplx_jax.fitting._fit import (FitResult, FitStats, StageStats, fit, posed_keypoints, reprojection_error, run_stage,
                                     solve_settings)
-from smplx_jax.fitting._posing import FrameConstants, KeypointTable, PosedDerivatives, PosedFrame
+from smplx_jax.fitting._posing import FrameConstants, PosedDerivatives, PosedFrame
 from smplx_jax.fitting._problem import FitProblem, prepare
 from smplx_jax.fitting._quality import (FitQuality, QualityLimits, QualityWarning, assess_fit, bone_height,
                                         detection_size_px, limb_ratios)
@@ -27,7 +27,6 @@ __all__ = [
     "FitResult",
     "FitStats",
     "FrameConstants",
-    "KeypointTable",
     "KeypointTerm",
     "Layout",
     "PosePrior",

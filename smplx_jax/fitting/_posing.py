@@ -12,30 +12,14 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, Float
 
 from smplx_jax.fitting._variables import FIRST_JOINT, Layout, is_pca_hand
+from smplx_jax.landmarks import KeypointTable
 from smplx_jax.model import BodyParams, PointModel, pose_points, pose_points_levers, rotation_jacobian, tables
 
 NUM_SMOOTHED_JOINTS = 55
 """The temporal term's features: the 55 kinematic joints."""
-
-
-class KeypointTable(eqx.Module):
-    """Where the K fitted keypoints sit on the points model: a joint, or a barycentric combination of three of the
-    chosen vertices."""
-
-    joint_index: Int[Array, "K"]
-    point_rows: Int[Array, "K 3"]
-    point_weights: Float[Array, "K 3"]
-    is_joint: Array
-
-    def gather(self, joints: Float[Array, "127 *rest"], points: Float[Array, "M *rest"]) -> Float[Array, "K *rest"]:
-        """The K keypoints (or anything that combines like them: levers, derivatives) from joints and points."""
-        corners = points[self.point_rows]  # (K, 3 corners, ...)
-        from_points = jnp.einsum("ki...,ki->k...", corners, self.point_weights)
-        mask = self.is_joint.reshape((-1,) + (1,) * (joints.ndim - 1))
-        return jnp.where(mask, joints[self.joint_index], from_points)
 
 
 class FrameConstants(eqx.Module):

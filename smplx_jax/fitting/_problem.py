@@ -17,14 +17,14 @@ import numpy as np
 
 from smplx_jax.cameras import Cameras, Triangulation, triangulate
 from smplx_jax.fitting._config import FitConfig
-from smplx_jax.fitting._posing import FrameConstants, KeypointTable
+from smplx_jax.fitting._posing import FrameConstants
 from smplx_jax.fitting._stages import Stage, StageFunction, fit_stages
 from smplx_jax.fitting._terms import Reprojection
 from smplx_jax.fitting._start import (detect_swaps, fit_shape_to_bones, place_globally, repair_swaps,
                                      rest_landmarks_affine)
 from smplx_jax.fitting._variables import Layout
-from smplx_jax.landmarks import (KIND_JOINT, KIND_NONE, KIND_POINT, MEDIAPIPE_FOR_IBUG_17_67, NUM_BODY_LANDMARKS,
-                                 PART_NAMES, PART_SLICES, KeypointMap, Keypoints, keypoint_map,
+from smplx_jax.landmarks import (KIND_NONE, KIND_POINT, MEDIAPIPE_FOR_IBUG_17_67, NUM_BODY_LANDMARKS, KeypointTable,
+                                 PART_NAMES, PART_SLICES, Keypoints, keypoint_map,
                                  stack_parts)
 from smplx_jax.model import BodyParams, PointModel, SMPLXModel, select_points
 from smplx_jax.solvers import SequenceProblem, SequenceVariables, Smoothing
@@ -62,18 +62,6 @@ def part_runs(chosen: np.ndarray) -> dict[str, tuple[int, int]]:
         if len(inside):
             runs[name] = (int(inside[0]), int(inside[-1]) + 1)
     return runs
-
-
-def keypoint_table(table: KeypointMap, vertex_ids: np.ndarray, landmarks: np.ndarray, dtype) -> KeypointTable:
-    """Where the chosen landmarks sit among (joints, chosen vertices)."""
-    rows = (np.searchsorted(vertex_ids, table.vertices[landmarks]).clip(0, len(vertex_ids) - 1) if len(vertex_ids)
-            else np.zeros((len(landmarks), 3), np.int64))
-    is_point = table.kind[landmarks] == KIND_POINT
-    return KeypointTable(
-        joint_index=jnp.asarray(np.where(table.kind[landmarks] == KIND_JOINT, table.joint[landmarks], 0), jnp.int32),
-        point_rows=jnp.asarray(np.where(is_point[:, None], rows, 0), jnp.int32),
-        point_weights=jnp.asarray(table.weights[landmarks], dtype),
-        is_joint=jnp.asarray(table.kind[landmarks] == KIND_JOINT))
 
 
 def observation_weights(stacked: np.ndarray, chosen: np.ndarray, config: FitConfig) -> np.ndarray:
@@ -140,7 +128,7 @@ class FitProblem:
 
     def constants(self, stage: Stage, betas: np.ndarray) -> dict:
         dtype, config, layout = self.model.dtype, self.config, self.layout
-        table = keypoint_table(keypoint_map(self.model), self.vertex_ids, self.landmarks(stage), dtype)
+        table = KeypointTable.build(keypoint_map(self.model), self.vertex_ids, self.landmarks(stage), dtype)
         free = np.asarray(stage.free(layout))
         scale = np.zeros(layout.size)
         for name, field in PRIOR_GROUPS.items():
@@ -233,7 +221,7 @@ def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: F
     points_model = select_points(model, vertex_ids)
     layout = Layout.of(model)
     # the zero-pose body is affine in the betas: shape from bone lengths and placement need no compiled program
-    body_table = keypoint_table(table, vertex_ids, np.arange(NUM_BODY_LANDMARKS), model.dtype)
+    body_table = KeypointTable.build(table, vertex_ids, np.arange(NUM_BODY_LANDMARKS), model.dtype)
     rest_a, rest_d = rest_landmarks_affine(points_model, body_table)
     betas = fit_shape_to_bones((rest_a, rest_d), tri.points)
     pelvis = (np.asarray(points_model.joint_template[0], np.float64)

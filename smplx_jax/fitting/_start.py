@@ -10,7 +10,7 @@ import warnings
 import numpy as np
 
 from smplx_jax.cameras import Cameras, project_np, triangulate, triangulate_leave_one_out
-from smplx_jax.fitting._posing import KeypointTable
+from smplx_jax.landmarks import KeypointTable
 from smplx_jax.model import PointModel
 
 BODY_SWAP = np.array([0, 4, 5, 6, 1, 2, 3, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15, 18, 17, 20, 19, 22, 21, 24, 23,

@@ -2,9 +2,11 @@
 
 Imports the model and cameras floors only. ``PARTS`` and its derived tables are the single declaration of the
 layout (33 body, 21 + 21 hand, 478 face landmarks; 553 stacked); ``keypoint_map(model)`` is the table of a model
-(joint or barycentric point per landmark), found from the model's file and cached.
+(joint or barycentric point per landmark), found from the model's file and cached; ``KeypointTable`` is the one
+gather of chosen landmarks from a posed model's joints and vertices.
 """
 
+from smplx_jax.landmarks._gather import KeypointTable
 from smplx_jax.landmarks._keypoints import Keypoints
 from smplx_jax.landmarks._layout import (
     NUM_BODY_LANDMARKS,
@@ -20,7 +22,6 @@ from smplx_jax.landmarks._layout import (
     stack_parts,
 )
 from smplx_jax.landmarks._mediapipe import (
-    LandmarkSelector,
     find_keypoint_map,
     keypoint_map,
     mediapipe_keypoints,
@@ -56,7 +57,7 @@ __all__ = [
     "PART_SLICES",
     "KeypointMap",
     "Keypoints",
-    "LandmarkSelector",
+    "KeypointTable",
     "find_keypoint_map",
     "keypoint_map",
     "load_keypoint_map",

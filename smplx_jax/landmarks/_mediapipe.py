@@ -9,7 +9,6 @@ built from its joints, any other model a ``<model>.mediapipe.json`` table beside
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from pathlib import Path
 
@@ -17,8 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from smplx_jax.landmarks._gather import KeypointTable
 from smplx_jax.landmarks._layout import NUM_LANDMARKS, split_parts
-from smplx_jax.landmarks._mediapipe_map import KIND_JOINT, KIND_NONE, KIND_POINT, KeypointMap, load_keypoint_map
+from smplx_jax.landmarks._mediapipe_map import KIND_NONE, KeypointMap, load_keypoint_map
 from smplx_jax.model import BodyOutput, KeypointOutput, SMPLXModel, bundled_model_path, tables
 
 BUNDLED_KEYPOINT_MAP = "open_model_mediapipe_map.json"
@@ -93,7 +93,7 @@ def mediapipe_landmarks(model: SMPLXModel, output: BodyOutput | KeypointOutput) 
                 "mediapipe_vertex_ids(model)"
             )
         points = output.points
-    landmarks = LandmarkSelector.build(table, ids, np.arange(NUM_LANDMARKS))(output.joints, points)
+    landmarks = KeypointTable.build(table, ids, np.arange(NUM_LANDMARKS), points.dtype)(output.joints, points)
     return jnp.where(table.kind[:, None] == KIND_NONE, jnp.nan, landmarks)
 
 
@@ -109,37 +109,3 @@ def mediapipe_keypoints(model: SMPLXModel, output: BodyOutput | KeypointOutput) 
         NaN where the model has no counterpart.
     """
     return split_parts(mediapipe_landmarks(model, output))
-
-
-@dataclasses.dataclass(frozen=True)
-class LandmarkSelector:
-    """A hashable gather of chosen landmarks from (joints, points): usable as a static argument of ``jax.jit``.
-
-    Attributes: per landmark, whether it is a joint, its joint index, its rows in the points array, its weights.
-    """
-
-    is_joint: tuple[bool, ...]
-    joint: tuple[int, ...]
-    rows: tuple[tuple[int, int, int], ...]
-    weights: tuple[tuple[float, float, float], ...]
-
-    @classmethod
-    def build(cls, table: KeypointMap, point_ids: np.ndarray, landmarks: np.ndarray) -> "LandmarkSelector":
-        rows = np.searchsorted(point_ids, table.vertices[landmarks]).clip(0, max(len(point_ids) - 1, 0))
-        is_point = table.kind[landmarks] == KIND_POINT
-        rows = np.where(is_point[:, None], rows, 0)
-        weights = np.where(is_point[:, None], table.weights[landmarks], 0.0)
-        return cls(
-            is_joint=tuple(bool(k == KIND_JOINT) for k in table.kind[landmarks]),
-            joint=tuple(int(j) for j in table.joint[landmarks]),
-            rows=tuple((int(a), int(b), int(c)) for a, b, c in rows),
-            weights=tuple((float(a), float(b), float(c)) for a, b, c in weights),
-        )
-
-    def __call__(self, joints: Float[Array, "*b 127 3"], points: Float[Array, "*b N 3"]) -> Float[Array, "*b K 3"]:
-        from_joints = joints[..., np.asarray(self.joint), :]
-        if points.shape[-2] == 0:
-            return from_joints
-        corners = points[..., np.asarray(self.rows), :]
-        from_points = jnp.einsum("...kic,ki->...kc", corners, jnp.asarray(self.weights, joints.dtype))
-        return jnp.where(np.asarray(self.is_joint)[:, None], from_joints, from_points)
