@@ -219,3 +219,29 @@ def test_unusable_fit_is_flagged_and_exits_3(demo, tmp_path):
 def test_good_fit_says_so(fitted):
     _, stdout = fitted
     assert "fit quality: good" in stdout
+
+
+def test_landmarks_from_an_earlier_fit(fitted, demo, tmp_path):
+    """`--landmarks-from FIT` reuses the offsets that fit learnt (kept fixed: the same values come out)."""
+    from smplx_jax.io import load_fit
+
+    out, _ = fitted
+    learnt = load_fit(out / "fit.npz")["extra"]["landmark_offsets"]
+    assert learnt.shape == (33, 3) and np.isfinite(learnt).any()
+    code, _, stderr = run_cli(["fit", "--calib", str(demo["folder"] / "calibration.json"),
+                               "--keypoints", str(demo["folder"] / "keypoints.npz"), "--out", str(tmp_path / "again"),
+                               "--landmarks-from", str(out / "fit.npz"), "--quiet"])
+    assert code == 0, stderr
+    reused = load_fit(tmp_path / "again" / "fit.npz")["extra"]["landmark_offsets"]
+    np.testing.assert_allclose(reused, learnt, atol=1e-6)
+
+
+def test_landmarks_from_a_file_without_offsets(fitted, demo, tmp_path):
+    out, _ = fitted
+    with np.load(out / "fit.npz") as data:
+        kept = {key: data[key] for key in data.files if key != "extra/landmark_offsets"}
+    np.savez(tmp_path / "old.npz", **kept)
+    code, _, stderr = run_cli(["fit", "--calib", str(demo["folder"] / "calibration.json"),
+                               "--keypoints", str(demo["folder"] / "keypoints.npz"), "--out", str(tmp_path / "out"),
+                               "--landmarks-from", str(tmp_path / "old.npz")])
+    _one_error_line(code, stderr, "--landmarks-from", "old.npz", "extra/landmark_offsets")

@@ -83,17 +83,24 @@ def _close(got, want, label):
     assert float(jnp.abs(got - want).max()) <= JACOBIAN_TOLERANCE * scale, label
 
 
-@pytest.mark.parametrize("stage_name, hands", [("joint", "full"), ("start", "full"), ("joint", "pca")])
+@pytest.mark.parametrize("stage_name, hands", [("joint", "full"), ("start", "full"), ("joint", "pca"),
+                                               ("joint", "offsets")])
 def test_analytic_linearisations_match_autodiff(model, pca_model, stage_name, hands):
     """Every term's analytic linearisation (compressed keypoint rows, diagonal priors) gives the same J^T J and J^T r
-    as forward-mode autodiff of its residual through the pose, and so does the whole stage, with full and PCA hands."""
+    as forward-mode autodiff of its residual through the pose, and so does the whole stage, with full and PCA hands,
+    and with the body landmarks' offsets solved among the shared variables (5 cm each after the shift below)."""
     model = pca_model if hands == "pca" else model
     seq = synthetic_sequence(model, num_cameras=3, num_frames=3, seed=2)
-    problem = smplx_jax.prepare(model, seq.cameras, seq.keypoints)
+    config = smplx_jax.FitConfig(landmark_offsets=hands == "offsets")
+    problem = smplx_jax.prepare(model, seq.cameras, seq.keypoints, config)
+    assert problem.solve_offsets == (hands == "offsets")
     stage = problem.stage(stage_name)
-    analytic = problem.sequence_problem(stage, problem.base, problem.betas, analytic=True)
-    automatic = problem.sequence_problem(stage, problem.base, problem.betas, analytic=False)
-    y = problem.start(stage, problem.base, problem.betas)
+    shared = problem.shared_start
+    analytic = problem.sequence_problem(stage, problem.base, shared, analytic=True)
+    automatic = problem.sequence_problem(stage, problem.base, shared, analytic=False)
+    y = problem.start(stage, problem.base, shared)
+    if hands == "offsets":
+        assert y.shared.shape == (model.num_betas + 3 * len(problem.offset_landmarks),)
     y = jax.tree_util.tree_map(lambda a: a + 0.05, y)
     frame, constants = analytic.frame, analytic.constants
 

@@ -354,9 +354,8 @@ def run_real(args: argparse.Namespace) -> int:
     import smplx_jax
     from smplx_jax.cameras import triangulate
     from smplx_jax.cli._fit import fit_config
-    from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, fit_and_write, fit_cameras, fit_params,
-                                         parts_text, quality_exit_code, summary)
-    from smplx_jax.cli._posing import pose_sequence
+    from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, fit_and_write, fit_cameras,
+                                         load_landmark_offsets, parts_text, quality_exit_code, summary)
     from smplx_jax.cli._run import detect_cached
     from smplx_jax.detect import parse_frame_range
     from smplx_jax.io import atomic_write, load_cameras
@@ -381,11 +380,10 @@ def run_real(args: argparse.Namespace) -> int:
     used = [name for name in names if name != held]
     fit_keypoints = keypoints.select_cameras(used)
     fitted = fit_and_write(model, cameras.select(used), fit_keypoints, config, args.out,
-                           frame_start=frames[0] or 0, glb=args.glb, quiet=args.quiet)
+                           frame_start=frames[0] or 0, glb=args.glb, quiet=args.quiet,
+                           landmark_offsets=load_landmark_offsets(args.landmarks_from, model))
     result, seconds, written = fitted.result, fitted.seconds, list(fitted.written)
-    _, points, _, has_map = pose_sequence(model, fit_params(result))
-    if not has_map:
-        raise ValueError(f"model {model.name}: no MediaPipe keypoint map, so the held-out view cannot be scored")
+    points = result.landmarks  # the fitted landmarks, with the learnt offsets: what the fit predicts a view sees
     held_camera = cameras.select([held])
     held_body = keypoints.select_cameras([held]).body[0].astype(np.float64)
     fit_error = held_out_errors(held_camera, held_body, points[:, :33])

@@ -25,6 +25,11 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
                         help="temporal smoothness as a multiple of the default weights (1 default, 0 none)")
     parser.add_argument("--glb", action="store_true", help="also write DIR/fit.glb, an animated skinned mesh")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
+    parser.add_argument("--landmarks-from", type=Path, default=None, metavar="FIT",
+                        help="reuse where the detector's body landmarks sit on this person, learnt by an earlier "
+                             "fit of them (its fit.npz), instead of learning it again")
+    parser.add_argument("--no-landmark-offsets", action="store_true",
+                        help="use the model's landmark map as it is (do not learn per-person landmark offsets)")
     parser.add_argument("--accept-poor", action="store_true",
                         help="exit 0 even when the quality gate calls the fit unusable (exit code 3 otherwise)")
 
@@ -51,7 +56,8 @@ def fit_config(args: argparse.Namespace):
     from smplx_jax import FitConfig
 
     default = FitConfig()
-    config = dataclasses.replace(default, fit_hands=not args.no_hands, fit_face=not args.no_face)
+    config = dataclasses.replace(default, fit_hands=not args.no_hands, fit_face=not args.no_face,
+                                 landmark_offsets=not args.no_landmark_offsets)
     if args.iterations is not None:
         if args.iterations < 1:
             raise ValueError(f"--iterations {args.iterations}: expected a positive whole number")
@@ -66,14 +72,16 @@ def fit_config(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     import smplx_jax
-    from smplx_jax.cli._pipeline import check_out_dir, fit_and_write, load_inputs, quality_exit_code, report
+    from smplx_jax.cli._pipeline import (check_out_dir, fit_and_write, load_inputs, load_landmark_offsets,
+                                         quality_exit_code, report)
 
     config = fit_config(args)
     cameras, keypoints, start = load_inputs(args.calib, args.keypoints, frames=args.frames, cameras=args.cameras,
                                             by_order=args.by_order)
     check_out_dir(args.out)
     model = smplx_jax.load_model(args.model)
+    offsets = load_landmark_offsets(args.landmarks_from, model)
     fitted = fit_and_write(model, cameras, keypoints, config, args.out, frame_start=start, glb=args.glb,
-                           quiet=args.quiet)
+                           quiet=args.quiet, landmark_offsets=offsets)
     report(fitted, config)
     return quality_exit_code(fitted, accept_poor=args.accept_poor, command="fit")

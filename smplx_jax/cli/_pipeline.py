@@ -82,6 +82,36 @@ def load_inputs(calib: Path, keypoints_path: Path, *, frames: str | None = None,
     return calibration, keypoints.select_frames(start, stop), start
 
 
+def load_landmark_offsets(path: Path | None, model):
+    """The body landmark offsets (33, 3) that an earlier fit learnt (``--landmarks-from FIT``), or None.
+
+    ValueError when the file has none, or when it was fitted with another body model (offsets are relative to a
+    model's landmark map)."""
+    if path is None:
+        return None
+    import numpy as np
+
+    from smplx_jax.io import load_fit
+
+    fit = load_fit(path)
+    offsets = fit["extra"].get("landmark_offsets")
+    if offsets is None:
+        raise ValueError(f"--landmarks-from {path}: no 'extra/landmark_offsets' in it; expected a fit.npz written "
+                         "by `smplx-jax fit` with landmark offsets learnt")
+    offsets = np.asarray(offsets, np.float64)
+    if offsets.shape != (33, 3):
+        raise ValueError(f"--landmarks-from {path}: 'extra/landmark_offsets' has shape {offsets.shape}, expected "
+                         "(33, 3)")
+    if fit["model_sha256"] and fit["model_sha256"] != model.sha256:
+        raise ValueError(f"--landmarks-from {path}: fitted with model {fit['model_name']} (sha256 "
+                         f"{fit['model_sha256'][:12]}...), this fit uses {model.name} ({model.sha256[:12]}...); "
+                         "offsets are relative to a model's landmark map, pass the same --model")
+    if not np.isfinite(offsets).any():
+        raise ValueError(f"--landmarks-from {path}: it has no learnt offsets (all NaN); fit that sequence with "
+                         "landmark offsets on first")
+    return offsets
+
+
 def parse_frames(text: str | None, num_frames: int) -> tuple[int, int]:
     """``"A:B"`` (either end optional) -> (start, stop) within ``num_frames``; ValueError naming the range."""
     if text is None:
@@ -134,7 +164,7 @@ def fit_cameras(cameras, keypoints, *, by_order: bool, command: str):
 # Fitting
 
 
-def run_fit(model, cameras, keypoints, config, *, quiet: bool = False, label: str = "fit"):
+def run_fit(model, cameras, keypoints, config, *, quiet: bool = False, label: str = "fit", landmark_offsets=None):
     """`smplx_jax.fit` with a progress line (frames of the current stage); returns (FitResult, seconds)."""
     from smplx_jax import fit
     from smplx_jax._progress import Progress
@@ -153,7 +183,7 @@ def run_fit(model, cameras, keypoints, config, *, quiet: bool = False, label: st
 
     began = time.perf_counter()
     try:
-        result = fit(model, cameras, keypoints, config, progress=report)
+        result = fit(model, cameras, keypoints, config, progress=report, landmark_offsets=landmark_offsets)
     except BaseException:
         progress.close(status="stopped")
         raise
@@ -211,7 +241,8 @@ def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, gl
             model_sha256=result.model_sha256,
             extra={"interpolated": np.asarray(result.interpolated, bool), "swapped": np.asarray(result.swapped, bool),
                    "frame_index": frame_start + np.arange(result.num_frames),
-                   "quality": np.array(result.quality.to_json())}),
+                   "quality": np.array(result.quality.to_json()),
+                   "landmark_offsets": np.asarray(result.landmark_offsets, np.float64)}),
         "amass.npz": lambda path: save_amass(path, params=params, gender=GENDER, fps=result.fps,
                                              model_name=result.model_name, model_sha256=result.model_sha256,
                                              **means),
@@ -271,13 +302,13 @@ class FitRun:
 
 
 def fit_and_write(model, cameras, keypoints, config, out: Path, *, frame_start: int = 0, glb: bool = False,
-                  calibration: bool = True, quiet: bool = False,
+                  calibration: bool = True, quiet: bool = False, landmark_offsets=None,
                   extra_files: dict[str, Callable[[Path], None]] | None = None) -> FitRun:
     """Fit ``keypoints`` seen by ``cameras`` with ``model`` and ``config`` (progress on stderr), then write
     DIR/fit.npz, amass.npz, calibration.json (unless ``calibration=False``), fit.glb (``glb``) and ``extra_files``,
     all atomically. ``out`` should have passed `check_out_dir` first."""
     cameras = as_dtype(cameras, model.dtype)
-    result, seconds = run_fit(model, cameras, keypoints, config, quiet=quiet)
+    result, seconds = run_fit(model, cameras, keypoints, config, quiet=quiet, landmark_offsets=landmark_offsets)
     written = write_outputs(out, result, model, cameras, frame_start=frame_start, glb=glb, calibration=calibration,
                             extra_files=extra_files)
     return FitRun(result, seconds, written)

@@ -75,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     import smplx_jax
     from smplx_jax.cli import _render as render
     from smplx_jax.cli._fit import fit_config
-    from smplx_jax.cli._pipeline import check_out_dir, fit_and_write, fit_cameras, quality_exit_code, report
+    from smplx_jax.cli._pipeline import (check_out_dir, fit_and_write, fit_cameras, load_landmark_offsets,
+                                         quality_exit_code, report)
     from smplx_jax.detect import parse_frame_range
     from smplx_jax.io import load_cameras
 
@@ -100,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     model = smplx_jax.load_model(args.model)
     start = frames[0] or 0
     fitted = fit_and_write(model, cameras, keypoints, config, args.out, frame_start=start, glb=args.glb,
-                           quiet=args.quiet)
+                           quiet=args.quiet, landmark_offsets=load_landmark_offsets(args.landmarks_from, model))
     report(fitted, config, before=(args.out / "keypoints.npz",))
     if args.no_video:
         return quality_exit_code(fitted, accept_poor=args.accept_poor, command="run")

@@ -91,6 +91,16 @@ class FitConfig:
     """Frames shared by neighbouring windows, blended linearly so that the seams are invisible."""
     swap_repair: bool = True
     """Detect and undo stretches of frames where a view's left and right labels are swapped."""
+    landmark_offsets: bool = True
+    """Learn where the detector's body landmarks sit on this person (MoSh-style): one 3D offset per fitted body
+    landmark, in the frame of the joint it is attached to, shared by all frames like the betas and solved with them
+    in the joint stage (through the same Schur complement), with a Gaussian prior toward the model map."""
+    landmark_offset_sigma_m: float = 0.03
+    """sigma of that prior, metres per component: offsets beyond a few centimetres need strong evidence."""
+    landmark_offset_prior_weight: float = 100.0
+    """Weight of the prior's (offset / sigma)^2 over the whole sequence, in the units of the reprojection cost of one
+    frame (the data's evidence grows with the frames, the prior does not). Chosen on the shared real sequence's
+    held-out views (fit 3, score the 4th): 1 and 10 gave 15.8 px, 100 and 1000 15.6 px, 10000 16.6 px, none 16.9 px."""
 
     def __post_init__(self):
         if len(self.body_keypoint_weights) != 33:

@@ -23,13 +23,43 @@ NUM_SMOOTHED_JOINTS = 55
 
 
 class FrameConstants(eqx.Module):
-    """What every frame of a stage shares: the keypoints-only model, the cameras, the keypoint table, betas."""
+    """What every frame of a stage shares: the keypoints-only model, the cameras, the keypoint table, betas, and the
+    landmark offsets (L of them; L = 0 without them)."""
 
     points_model: PointModel
     cameras: object
     keypoints: KeypointTable
     betas: Float[Array, "B"]
     """The body shape when it is not solved for (S = 0)."""
+    offsets: Float[Array, "L 3"]
+    """Landmark offsets in their joints' frames, metres, when they are not solved for."""
+    offset_select: Float[Array, "K L"]
+    """1 where keypoint k carries offset l (each keypoint at most one)."""
+    offset_joint: Int[Array, "K"]
+    """The kinematic joint whose frame keypoint k's offset turns with (0 where it has none)."""
+    ancestors: Float[Array, "55 55"]
+    """[a, j] = 1 when joint j is a or an ancestor of a (the joints whose rotation moves a's frame)."""
+
+    @property
+    def num_offsets(self) -> int:
+        return self.offset_select.shape[1]
+
+
+def split_shared(s: Float[Array, "S"], constants: FrameConstants) -> tuple[Array, Array]:
+    """(betas (B,), offsets (L, 3)) from the shared variables: s = [betas, offsets] when the shape and offsets are
+    solved, [betas] when only the shape is, [] when neither (then the constants' values)."""
+    num_betas = constants.betas.shape[0]
+    betas = s[:num_betas] if s.shape[0] else constants.betas
+    offsets = (s[num_betas:].reshape(-1, 3) if s.shape[0] > num_betas else constants.offsets)
+    return betas, offsets
+
+
+def offset_contribution(constants: FrameConstants, rotations: Float[Array, "55 3 3"], offsets: Float[Array, "L 3"]
+                        ) -> tuple[Float[Array, "K 3"], Float[Array, "K 3 3"]]:
+    """Each keypoint's offset in world coordinates (K, 3), R_a(k) offset_l(k), and the rotation R_a(k) (K, 3, 3)."""
+    rotation = rotations[constants.offset_joint]
+    local = constants.offset_select @ offsets  # (K, 3): zero for keypoints without an offset
+    return jnp.einsum("kab,kb->ka", rotation, local), rotation
 
 
 class PosedFrame(eqx.Module):
@@ -57,7 +87,7 @@ def frame_params(layout: Layout, free: tuple[int, ...], x: Float[Array, "P"], s:
     """The full vector and the BodyParams of one frame from its free variables and the shared betas (or the fixed
     ones when S = 0)."""
     full = base.at[np.asarray(free, dtype=np.int32)].set(x)
-    betas = s if s.shape[0] else constants.betas
+    betas, _ = split_shared(s, constants)
     return full, BodyParams(betas=betas, **layout.unpack(full))
 
 
@@ -65,7 +95,10 @@ def pose_frame(layout: Layout, free: tuple[int, ...], x, s, base, constants: Fra
     """Keypoints and joints of one frame."""
     full, params = frame_params(layout, free, x, s, base, constants)
     out = pose_points(constants.points_model, params)
-    return PosedFrame(x, s, constants.keypoints.gather(out.joints, out.points), out.joints)
+    keypoints = constants.keypoints.gather(out.joints, out.points)
+    if constants.num_offsets:
+        keypoints = keypoints + offset_contribution(constants, out.rotations, split_shared(s, constants)[1])[0]
+    return PosedFrame(x, s, keypoints, out.joints)
 
 
 def _variable_runs(layout: Layout, free: tuple[int, ...]) -> tuple[tuple, ...]:
@@ -124,18 +157,25 @@ def pose_frame_derivatives(layout: Layout, free: tuple[int, ...], x, s, base, co
     coefficients that are solved for. Needs a model without pose correctives."""
     full, params = frame_params(layout, free, x, s, base, constants)
     table = constants.keypoints
-    joints, points, joint_levers, point_levers, axes = pose_points_levers(constants.points_model, params)
+    joints, points, joint_levers, point_levers, axes, world_r = pose_points_levers(constants.points_model, params)
     keypoints = table.gather(joints, points)
     keypoint_levers = table.gather(joint_levers, point_levers)  # (K, 55, 3): levers combine linearly
+    if constants.num_offsets:
+        # an offset turns rigidly with its joint's frame: every rotation that moves the frame adds it to the lever
+        offset, offset_rotation = offset_contribution(constants, world_r, split_shared(s, constants)[1])
+        keypoints = keypoints + offset
+        keypoint_levers = keypoint_levers + constants.ancestors[constants.offset_joint][..., None] * offset[:, None]
     runs = _variable_runs(layout, free)
     d_keypoints = _variable_jacobian(rotation_jacobian(keypoint_levers, axes), constants.points_model, runs)
     d_features = _variable_jacobian(rotation_jacobian(joint_levers[:NUM_SMOOTHED_JOINTS], axes),
                                     constants.points_model, runs)
-    num_shared, num_betas = s.shape[0], params.betas.shape[0]
+    num_betas = params.betas.shape[0]
+    num_shared = num_betas if s.shape[0] else 0  # the betas among the shared variables (the offsets follow them)
     offsets = layout.offsets()["expression"]
     expression_free = [i for i, column in enumerate(free) if offsets.start <= column < offsets.stop]
     d_keypoints_s = jnp.zeros(keypoints.shape + (num_shared,), x.dtype)
     d_features_s = jnp.zeros((NUM_SMOOTHED_JOINTS, 3, num_shared), x.dtype)
+    solved_offsets = s.shape[0] > num_betas
     if num_shared or expression_free:
         def coefficient_points(coefficients):
             shaped = BodyParams(**{**params.as_dict(), "betas": coefficients[:num_betas],
@@ -153,7 +193,13 @@ def pose_frame_derivatives(layout: Layout, free: tuple[int, ...], x, s, base, co
             columns = np.asarray(expression_free, np.int32)
             d_keypoints = d_keypoints.at[..., columns].add(dk[..., num_shared:])
             d_features = d_features.at[..., columns].add(df[..., num_shared:])
+    if solved_offsets:
+        # d keypoint_k / d offset_l = R_a(k) where k carries l: columns (l, b) of the offsets after the betas
+        d_offsets = jnp.einsum("kab,kl->kalb", offset_rotation, constants.offset_select)
+        d_keypoints_s = jnp.concatenate([d_keypoints_s, d_offsets.reshape(keypoints.shape + (-1,))], axis=-1)
+        d_features_s = jnp.concatenate(
+            [d_features_s, jnp.zeros((NUM_SMOOTHED_JOINTS, 3, s.shape[0] - num_shared), x.dtype)], axis=-1)
     return PosedDerivatives(
         variables=x, shared=s, keypoints=keypoints, d_keypoints=d_keypoints, d_keypoints_s=d_keypoints_s,
         features=joints[:NUM_SMOOTHED_JOINTS].ravel(), d_features=d_features.reshape(3 * NUM_SMOOTHED_JOINTS, -1),
-        d_features_s=d_features_s.reshape(3 * NUM_SMOOTHED_JOINTS, num_shared))
+        d_features_s=d_features_s.reshape(3 * NUM_SMOOTHED_JOINTS, s.shape[0]))

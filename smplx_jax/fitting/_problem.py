@@ -24,9 +24,10 @@ from smplx_jax.fitting._start import (detect_swaps, fit_shape_to_bones, place_gl
                                      rest_landmarks_affine)
 from smplx_jax.fitting._variables import Layout
 from smplx_jax.landmarks import (KIND_NONE, KIND_POINT, MEDIAPIPE_FOR_IBUG_17_67, NUM_BODY_LANDMARKS, KeypointTable,
+                                 attachment_joints,
                                  PART_NAMES, PART_SLICES, Keypoints, keypoint_map,
                                  stack_parts)
-from smplx_jax.model import BodyParams, PointModel, SMPLXModel, select_points
+from smplx_jax.model import BodyParams, PointModel, SMPLXModel, ancestors_inclusive, select_points
 from smplx_jax.solvers import SequenceProblem, SequenceVariables, Smoothing
 
 Frames = slice | np.ndarray
@@ -99,6 +100,14 @@ class FitProblem:
     triangulation: Triangulation
     betas: np.ndarray
     """(B,) start shape from the bone lengths."""
+    offset_landmarks: np.ndarray
+    """(L,) the Holistic landmarks that carry a learnt offset (FitConfig.landmark_offsets; empty without)."""
+    offset_joints: np.ndarray
+    """(L,) the kinematic joint each offset turns with."""
+    offsets: np.ndarray
+    """(L, 3) offsets at the start (zeros, or given), metres in their joints' frames."""
+    solve_offsets: bool
+    """The joint stage solves the offsets with the betas (else they stay at ``offsets``)."""
     base: np.ndarray
     """(F, N) start of every per-frame variable (global placement from the torso, the rest zero)."""
     points_model: PointModel
@@ -126,22 +135,45 @@ class FitProblem:
     def landmarks(self, stage: Stage) -> np.ndarray:
         return self.chosen[:NUM_BODY_LANDMARKS] if stage.body_only else self.chosen
 
-    def constants(self, stage: Stage, betas: np.ndarray) -> dict:
+    @property
+    def shared_start(self) -> np.ndarray:
+        """The shared variables at the start: betas, then the offsets when they are solved (what stages pass on)."""
+        return np.concatenate([self.betas, self.offsets.ravel()]) if self.solve_offsets else self.betas.copy()
+
+    def split_shared(self, shared: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(betas (B,), offsets (L, 3)) of a shared vector (see ``shared_start``)."""
+        num_betas = self.model.num_betas
+        offsets = (np.asarray(shared[num_betas:]).reshape(-1, 3) if self.solve_offsets else self.offsets)
+        return np.asarray(shared[:num_betas]), offsets
+
+    def constants(self, stage: Stage, shared: np.ndarray) -> dict:
         dtype, config, layout = self.model.dtype, self.config, self.layout
-        table = KeypointTable.build(keypoint_map(self.model), self.vertex_ids, self.landmarks(stage), dtype)
+        landmarks = self.landmarks(stage)
+        table = KeypointTable.build(keypoint_map(self.model), self.vertex_ids, landmarks, dtype)
+        betas, offsets = self.split_shared(shared)
+        select = (landmarks[:, None] == self.offset_landmarks[None, :]).astype(np.float64)  # (K, L)
+        offset_joint = np.where(select.any(1), self.offset_joints[select.argmax(1)] if len(self.offset_joints)
+                                else 0, 0)
         free = np.asarray(stage.free(layout))
         scale = np.zeros(layout.size)
         for name, field in PRIOR_GROUPS.items():
             scale[layout.offsets()[name]] = getattr(config, field)
         constants = {
             "frame": FrameConstants(points_model=self.points_model, cameras=self.cameras, keypoints=table,
-                                    betas=jnp.asarray(betas, dtype)),
+                                    betas=jnp.asarray(betas, dtype), offsets=jnp.asarray(offsets, dtype),
+                                    offset_select=jnp.asarray(select, dtype),
+                                    offset_joint=jnp.asarray(offset_joint, jnp.int32),
+                                    ancestors=jnp.asarray(ancestors_inclusive(self.model.parents), dtype)),
             "pose_prior": {"l2": jnp.asarray(config.reg_l2_weight * scale[free], dtype),
                            "l1": jnp.asarray(config.reg_l1_weight * scale[free], dtype)},
         }
         if stage.solve_shape:
             weight = config.reg_l2_weight * config.shape_reg_scale / self.num_frames
-            constants["shape_prior"] = {"weight": jnp.full((self.model.num_betas,), weight, dtype)}
+            weights = np.full(self.model.num_betas, weight)
+            if self.solve_offsets:  # the Gaussian prior of the offsets toward the model map, split over the frames
+                offset_weight = config.landmark_offset_prior_weight / config.landmark_offset_sigma_m**2
+                weights = np.concatenate([weights, np.full(offsets.size, offset_weight / self.num_frames)])
+            constants["shape_prior"] = {"weight": jnp.asarray(weights, dtype)}
         return constants
 
     def data(self, stage: Stage, base: np.ndarray | None = None) -> dict:
@@ -177,22 +209,51 @@ class FitProblem:
                                 constants=self.constants(stage, betas), smoothing=smoothing)
         return whole if isinstance(frames, slice) and frames == slice(None) else whole.select_frames(frames)
 
-    def start(self, stage: Stage, base: np.ndarray, betas: np.ndarray, frames: Frames = slice(None)
+    def start(self, stage: Stage, base: np.ndarray, shared: np.ndarray, frames: Frames = slice(None)
               ) -> SequenceVariables:
+        """The solver's start: the stage's free variables of ``frames`` and, when it solves the shape, the shared
+        vector (``shared_start`` layout)."""
         dtype = self.model.dtype
-        shared = jnp.asarray(betas, dtype) if stage.solve_shape else jnp.zeros((0,), dtype)
-        return SequenceVariables(jnp.asarray(base[frames][:, np.asarray(stage.free(self.layout))], dtype), shared)
+        solved = jnp.asarray(shared, dtype) if stage.solve_shape else jnp.zeros((0,), dtype)
+        return SequenceVariables(jnp.asarray(base[frames][:, np.asarray(stage.free(self.layout))], dtype), solved)
 
-    def params(self, base: np.ndarray, betas: np.ndarray) -> BodyParams:
-        """BodyParams (leading F) from per-frame variables and the shared betas."""
+    def params(self, base: np.ndarray, shared: np.ndarray) -> BodyParams:
+        """BodyParams (leading F) from per-frame variables and the shared vector."""
         dtype = self.model.dtype
+        betas, _ = self.split_shared(shared)
         values = self.layout.unpack(jnp.asarray(base, dtype))
         return BodyParams(betas=jnp.broadcast_to(jnp.asarray(betas, dtype), (base.shape[0], self.model.num_betas)),
                           **values)
 
 
-def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitConfig | None = None) -> FitProblem:
-    """Repair swaps, triangulate, and find the start of a fit (shape from bone lengths, placement from the torso)."""
+def offset_plan(model: SMPLXModel, chosen: np.ndarray, config: FitConfig, given: np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """Which body landmarks carry an offset, their joints, their start values and whether they are solved.
+
+    ``given`` (33, 3), NaN where none (a previous fit's ``landmark_offsets``): those offsets are kept fixed.
+    Otherwise, with ``FitConfig.landmark_offsets`` and a solved shape, every fitted body landmark gets one, from 0.
+    """
+    table = keypoint_map(model)
+    body = chosen[chosen < NUM_BODY_LANDMARKS]
+    body = body[table.kind[body] != KIND_NONE]
+    if given is not None:
+        given = np.asarray(given, np.float64)
+        if given.shape != (NUM_BODY_LANDMARKS, 3):
+            raise ValueError(f"landmark offsets: shape {given.shape}, expected ({NUM_BODY_LANDMARKS}, 3) "
+                             "(one per MediaPipe body landmark, NaN where none)")
+        body = body[np.isfinite(given[body]).all(-1)]
+        return body, attachment_joints(model, table)[body], given[body], False
+    if not (config.landmark_offsets and config.fit_shape and model.num_betas > 0):
+        body = body[:0]
+    return body, attachment_joints(model, table)[body], np.zeros((len(body), 3)), len(body) > 0
+
+
+def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitConfig | None = None, *,
+            landmark_offsets: np.ndarray | None = None) -> FitProblem:
+    """Repair swaps, triangulate, and find the start of a fit (shape from bone lengths, placement from the torso).
+
+    ``landmark_offsets``: (33, 3) offsets of the body landmarks learnt by an earlier fit of the same person (its
+    ``FitResult.landmark_offsets``; NaN where none), kept fixed; None learns them when the config asks for it."""
     config = FitConfig() if config is None else config
     timings = {}
     t_start = time.perf_counter()
@@ -236,10 +297,12 @@ def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: F
             "global_orient": orient, "transl": transl}
     timings["initialise_s"] = time.perf_counter() - t0
     solve_shape = config.fit_shape and model.num_betas > 0
+    offset_landmarks, offset_joints, offsets, solve_offsets = offset_plan(model, chosen, config, landmark_offsets)
     return FitProblem(
         model=model, cameras=cameras, config=config, layout=layout,
         stages=fit_stages(config, part_runs(chosen), solve_shape), chosen=chosen,
         stacked=np.nan_to_num(stacked), swapped=swapped, placed=placed, triangulation=tri, betas=betas,
+        offset_landmarks=offset_landmarks, offset_joints=offset_joints, offsets=offsets, solve_offsets=solve_offsets,
         base=layout.pack(base, (num_frames,)), points_model=points_model, vertex_ids=vertex_ids,
         fps=float(keypoints.fps), timings=timings,
     )

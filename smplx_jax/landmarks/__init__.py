@@ -6,7 +6,7 @@ layout (33 body, 21 + 21 hand, 478 face landmarks; 553 stacked); ``keypoint_map(
 gather of chosen landmarks from a posed model's joints and vertices.
 """
 
-from smplx_jax.landmarks._gather import KeypointTable
+from smplx_jax.landmarks._gather import KeypointTable, attachment_joints
 from smplx_jax.landmarks._keypoints import Keypoints
 from smplx_jax.landmarks._layout import (
     NUM_BODY_LANDMARKS,
@@ -58,6 +58,7 @@ __all__ = [
     "KeypointMap",
     "Keypoints",
     "KeypointTable",
+    "attachment_joints",
     "find_keypoint_map",
     "keypoint_map",
     "load_keypoint_map",

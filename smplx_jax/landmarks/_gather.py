@@ -14,6 +14,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from smplx_jax.landmarks._mediapipe_map import KIND_JOINT, KIND_POINT, KeypointMap
+from smplx_jax.model import SMPLXModel, tables
 
 
 class KeypointTable(eqx.Module):
@@ -53,3 +54,27 @@ class KeypointTable(eqx.Module):
         """:meth:`gather` for batched positions, landmark axis second to last (as a model's outputs are)."""
         landmarks = self.gather(jnp.moveaxis(joints, -2, 0), jnp.moveaxis(points, -2, 0))
         return jnp.moveaxis(landmarks, 0, -2)
+
+
+def attachment_joints(model: SMPLXModel, table: KeypointMap) -> np.ndarray:
+    """(553,) the kinematic joint (0..54) each landmark moves with: itself for a kinematic joint, else the joint with
+    the largest skinning weight on its vertices (a vertex joint's vertex, a face landmark's or a point's corners)."""
+    weights = np.asarray(model.weights, np.float64)
+    extra = np.asarray(model.extra_vertex_ids)
+    lmk = np.asarray(model.lmk_vertex_ids)
+    num_kinematic = tables.NUM_JOINTS
+    out = np.zeros(len(table.kind), np.int64)
+    for landmark, kind in enumerate(table.kind):
+        if kind == KIND_JOINT:
+            joint = int(table.joint[landmark])
+            if joint < num_kinematic:
+                out[landmark] = joint
+                continue
+            vertices = ([extra[joint - num_kinematic]] if joint < num_kinematic + len(extra)
+                        else list(lmk[joint - num_kinematic - len(extra)]))
+        elif kind == KIND_POINT:
+            vertices = list(table.vertices[landmark])
+        else:
+            continue
+        out[landmark] = int(np.argmax(weights[vertices].sum(axis=0)))
+    return out

@@ -5,7 +5,8 @@ counts, the kinematic tree), with their sources.
 """
 
 from smplx_jax.model import _tables as tables
-from smplx_jax.model._jacobian import pose_points_jacobian, pose_points_levers, right_jacobian, rotation_jacobian
+from smplx_jax.model._jacobian import (ancestors_inclusive, pose_points_jacobian, pose_points_levers, right_jacobian,
+                                       rotation_jacobian)
 from smplx_jax.model._lbs import (
     BodyOutput,
     KeypointOutput,
@@ -21,6 +22,7 @@ from smplx_jax.model._params import FIELDS, BodyParams
 from smplx_jax.model._rotation import matrix_to_axis_angle, rodrigues
 
 __all__ = [
+    "ancestors_inclusive",
     "FIELDS",
     "BodyOutput",
     "BodyParams",

@@ -70,7 +70,8 @@ def pose_points_levers(points_model: PointModel, params: BodyParams):
         joints (127, 3) and points (M, 3) as :func:`pose_points`; joint_levers (127, 55, 3) and point_levers
         (M, 55, 3), the levers (y - p_j, weighted by the skinning weight that joint j moves) of each output point
         about each joint; axes (55, 3, 3), the world axes M_j. :func:`rotation_jacobian` turns levers and axes
-        into derivatives; levers combine linearly, so barycentric points take the combination of their corners'.
+        into derivatives; levers combine linearly, so barycentric points take the combination of their corners';
+        world_r (55, 3, 3), the joints' world rotations.
     """
     parents = points_model.parents
     num_joints = len(parents)
@@ -103,7 +104,7 @@ def pose_points_levers(points_model: PointModel, params: BodyParams):
                                   jnp.einsum("lijc,li->ljc", lever[points_model.lmk_rows], points_model.lmk_bary_coords)],
                                  axis=0)
     points = vertices[points_model.point_rows] + transl
-    return all_joints, points, all_levers, lever[points_model.point_rows], axes
+    return all_joints, points, all_levers, lever[points_model.point_rows], axes, world_r
 
 
 def pose_points_jacobian(points_model: PointModel, params: BodyParams):
@@ -114,5 +115,5 @@ def pose_points_jacobian(points_model: PointModel, params: BodyParams):
         the derivatives with respect to the full pose (axis-angle of each joint, hand mean included). The
         translation adds the identity to every point; the shape and expression are not differentiated here.
     """
-    joints, points, joint_levers, point_levers, axes = pose_points_levers(points_model, params)
+    joints, points, joint_levers, point_levers, axes, _ = pose_points_levers(points_model, params)
     return joints, points, rotation_jacobian(joint_levers, axes), rotation_jacobian(point_levers, axes)

@@ -39,6 +39,8 @@ class KeypointOutput(eqx.Module):
     joints: Float[Array, "*b 127 3"]
     points: Float[Array, "*b N 3"]
     """Posed positions of the chosen vertices, world metres."""
+    rotations: Float[Array, "*b 55 3 3"]
+    """World rotation of each kinematic joint's frame (what a point rigidly attached to the joint turns with)."""
 
 
 def blend_shapes(coefficients: Float[Array, "*b K"], directions: Float[Array, "V 3 K"]) -> Float[Array, "*b V 3"]:
@@ -287,6 +289,7 @@ def pose_points(points_model: PointModel, params: BodyParams) -> KeypointOutput:
     return KeypointOutput(
         joints=jnp.concatenate([joints, extra, landmarks], axis=-2) + transl,
         points=vertices[..., points_model.point_rows, :] + transl,
+        rotations=skin_r,
     )
 
 
