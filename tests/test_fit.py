@@ -294,7 +294,7 @@ def test_sequence_solver_reaches_the_direct_joint_optimum(model, body_sequence):
     keypoints = body_sequence.keypoints.select_frames(0, SHORT_FRAMES)
     problem = smplx_jax.prepare(model, body_sequence.cameras, keypoints, config)
     start, joint = problem.stages
-    base, betas, _ = run_stage(problem, start, problem.base.copy(), problem.betas)  # the staged start, as fit() does
+    base, betas, _ = run_stage(problem, start, problem.base.copy(), problem.shared_start)  # as fit() does
     sequence_problem = problem.sequence_problem(joint, base, betas)
     y0 = problem.start(joint, base, betas)
     y_ours, stats = solve_sequence(sequence_problem, y0, solve_settings(config, joint))

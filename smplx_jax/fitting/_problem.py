@@ -141,9 +141,9 @@ class FitProblem:
         return np.concatenate([self.betas, self.offsets.ravel()]) if self.solve_offsets else self.betas.copy()
 
     def split_shared(self, shared: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(betas (B,), offsets (L, 3)) of a shared vector (see ``shared_start``)."""
+        """(betas (B,), offsets (L, 3)) of a shared vector (see ``shared_start``); betas alone keep the start offsets."""
         num_betas = self.model.num_betas
-        offsets = (np.asarray(shared[num_betas:]).reshape(-1, 3) if self.solve_offsets else self.offsets)
+        offsets = (np.asarray(shared[num_betas:]).reshape(-1, 3) if len(shared) > num_betas else self.offsets)
         return np.asarray(shared[:num_betas]), offsets
 
     def constants(self, stage: Stage, shared: np.ndarray) -> dict:
