@@ -125,6 +125,28 @@ def test_detect_swaps_finds_the_swapped_view_frames(swapped_sequence):
     assert false <= MAX_FALSE_SWAP_FRAMES, f"{false} view-frames wrongly flagged, in views {np.flatnonzero(found.any(1) & ~seq.swapped.any(1))}"
 
 
+def test_detect_swaps_on_real_three_views_blames_the_swapped_view():
+    """Real detections (Pose2Sim demo, tests/data): cam02 is swapped in frames 67-74 (the four views agree on it);
+    with three views its swap spoils the references of cam01 and cam04, which must not be blamed instead (they were,
+    for 3-11 frames, before the repair chose the candidate that makes all views agree and the labelling that swaps
+    fewer views)."""
+    from pathlib import Path
+
+    from smplx_jax.io import load_cameras, load_keypoints
+    from smplx_jax.io._matching import rescale_cameras
+
+    data = Path(__file__).parent / "data" / "pose2sim_demo"
+    keypoints = load_keypoints(data / "keypoints_swap_3views_18frames.npz")  # frames 60-77
+    cameras = load_cameras(data / "Calib_scene.toml")
+    cameras = cameras.select([f"int_{name}_img" for name in keypoints.camera_names])
+    cameras = rescale_cameras(smplx_jax.Cameras(keypoints.camera_names, cameras.image_size, cameras.K, cameras.dist,
+                                                cameras.R, cameras.t), keypoints.image_size)
+    swapped = detect_swaps(cameras, np.asarray(keypoints.body, np.float64))
+    assert not swapped[0].any() and not swapped[2].any(), "cam01 or cam04 blamed for cam02's swap"
+    frames = np.flatnonzero(swapped[1]) + 60
+    assert set(range(68, 74)) <= set(frames) <= set(range(66, 76)), frames
+
+
 def test_detect_swaps_flags_nothing_on_a_clean_sequence(clean_sequence):
     found = detect_swaps(clean_sequence.cameras, clean_sequence.keypoints.body)
     assert not found.any(), f"flagged view-frames {np.argwhere(found).tolist()} in a sequence without a swap"

@@ -51,6 +51,17 @@ def _view_error(camera: Cameras, points: np.ndarray, body: np.ndarray) -> np.nda
     return quiet_nanmedian(np.where(seen.sum(-1, keepdims=True) >= 6, error, np.nan), axis=-1)
 
 
+def _labelling_error(views: list[Cameras], references: np.ndarray, labels: np.ndarray, height: np.ndarray
+                     ) -> np.ndarray:
+    """(F,) how badly a labelling of the views agrees: the sum over views of each view's median error against the
+    triangulation of the others (as a fraction of the subject's height in it; views that see too little add 0)."""
+    total = np.zeros(labels.shape[1])
+    for view, camera in enumerate(views):
+        error = _view_error(camera, references[view], labels[view]) / height[view]
+        total += np.where(np.isfinite(error), error, 0.0)
+    return total
+
+
 def detect_swaps(cameras: Cameras, body: np.ndarray) -> np.ndarray:
     """Find view-frames whose body left/right labels are swapped.
 
@@ -75,29 +86,58 @@ def detect_swaps(cameras: Cameras, body: np.ndarray) -> np.ndarray:
     if num_cameras == 2:
         return _detect_swaps_two_views(cameras, body, height)
     current = body.copy()
-    weak = np.full((num_cameras, num_frames), np.inf)  # mirrored / plain error of the first round, per view-frame
-    for round_index in range(SWAP_ROUNDS):
-        ratio = np.full((num_cameras, num_frames), np.inf)
+    views = [cameras.select([name]) for name in cameras.names]
+    for _ in range(SWAP_ROUNDS):
         # each view is judged against the other views only (a swapped view would pull its own reference to itself)
         references = triangulate_leave_one_out(cameras, current, min_confidence=0.5)
+        score = _labelling_error(views, references, current, height)
+        gain, best = np.zeros(num_frames), np.full(num_frames, -1)
         for view in range(num_cameras):
-            camera = cameras.select([cameras.names[view]])
-            plain = _view_error(camera, references[view], current[view])
-            mirrored = _view_error(camera, references[view], current[view][:, BODY_SWAP])
+            plain = _view_error(views[view], references[view], current[view])
+            mirrored = _view_error(views[view], references[view], current[view][:, BODY_SWAP])
             candidate = (mirrored < SWAP_RATIO * plain) & (plain > SWAP_MIN_ERROR * height[view]) & ~swapped[view]
-            ratio[view] = np.where(candidate, mirrored / plain, np.inf)
-            if round_index == 0:
-                weak[view] = np.where(np.isfinite(plain) & np.isfinite(mirrored), mirrored / plain, np.inf)
-        best = np.argmin(ratio, axis=0)
-        frames = np.flatnonzero(np.isfinite(ratio[best, np.arange(num_frames)]))
+            if not candidate.any():
+                continue
+            # of the candidates of a frame, repair the one that makes all views agree best (the clearest by its own
+            # ratio can be a view judged against references that another swapped view spoils)
+            trial = current.copy()
+            trial[view] = trial[view][:, BODY_SWAP]
+            trial_score = _labelling_error(views, triangulate_leave_one_out(cameras, trial, min_confidence=0.5),
+                                           trial, height)
+            better = candidate & (score - trial_score > gain)
+            gain[better], best[better] = (score - trial_score)[better], view
+        frames = np.flatnonzero(best >= 0)
         if not len(frames):
             break
         swapped[best[frames], frames] = True
         current[best[frames], frames] = current[best[frames], frames][:, BODY_SWAP]
+    # A labelling and its mirror image fit the views equally well (flags on views A and B = a flag on view C, body
+    # mirrored): keep the one that flags fewer of the views that see the body; on a tie, the one whose body faces
+    # forward (:func:`chirality`)
+    seeing = (body[..., 2] > 0.5).sum(-1) >= 6  # (C, F)
+    flagged, seen = swapped.sum(0), seeing.sum(0)
+    flip = 2 * flagged > seen
+    tie = np.flatnonzero((2 * flagged == seen) & (flagged > 0))
+    if len(tie):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            front = chirality(triangulate(cameras, current[:, tie], min_confidence=0.5).points)
+        flip[tie[front < 0]] = True
+    swapped[:, flip] = ~swapped[:, flip] & seeing[:, flip]
+    current = np.where(swapped[:, :, None, None], body[:, :, BODY_SWAP], body)
+    # Judge every view-frame once more against references built with all repairs made: a stretch swapped in one view
+    # spoils the references of the others, so a flag raised (or a gap filled) against those is not evidence. A flag
+    # stays where the repaired labels still fit better than the detector's; gaps are filled, within a stretch, where
+    # mirroring still helps; isolated flags are dropped.
+    references = triangulate_leave_one_out(cameras, current, min_confidence=0.5)
     for view in range(num_cameras):
-        # a side-on pose makes some frames of a swapped stretch ambiguous: fill short gaps where mirrored is still
-        # better, then drop isolated flags
-        filled = _fill_gaps(swapped[view], weak[view] < 1.0, SWAP_GAP_FRAMES)
+        camera = cameras.select([cameras.names[view]])
+        detected = body[view]
+        as_detected = _view_error(camera, references[view], detected)
+        mirrored = _view_error(camera, references[view], detected[:, BODY_SWAP])
+        helps = mirrored < as_detected
+        kept = swapped[view] & helps
+        filled = _fill_gaps(kept, helps, SWAP_GAP_FRAMES)
         swapped[view] = _drop_short_runs(filled, SWAP_MIN_FRAMES)
     return swapped
 
