@@ -2,8 +2,8 @@
 cameras like `fit` pairs them, and refused when they are not the fit's; frames drawn in parallel; the layout; the
 video writer; the fit report.
 
-The rig: the bundled model moving for a few frames (synthetic motion), three portrait cameras, exact detections
-(the model's landmarks projected, no noise), plain videos, and a fit file holding the true parameters.
+The rig (`fit_rig.py`): the bundled model moving for a few frames, three portrait cameras, exact detections, a fit
+file holding the true parameters, and plain videos.
 """
 
 from __future__ import annotations
@@ -15,9 +15,10 @@ import cv2
 import numpy as np
 import pytest
 
+from fit_rig import IMAGE_SIZE
+
 NUM_FRAMES = 6
 FPS = 30.0
-IMAGE_SIZE = (270, 480)  # portrait, a quarter of 1080 x 1920
 EXACT_PX = 1.5
 """Exact detections (the model's own landmarks projected): the reprojection check must find about 0 px (float32
 posing, the videos' camera model equal to the fit's)."""
@@ -34,28 +35,11 @@ def _write_video(path: Path, num_frames: int, fps: float, size=IMAGE_SIZE) -> Pa
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
-    import smplx_jax
-    from smplx_jax.evaluation import ring_cameras, synthetic_sequence
-    from smplx_jax.io import save_cameras, save_fit, save_keypoints
+    from fit_rig import make_rig
 
-    folder = tmp_path_factory.mktemp("render_fit")
-    model = smplx_jax.load_model()
-    cameras = ring_cameras(3, image_size=IMAGE_SIZE, focal_range=(350.0, 420.0), distortion=False, seed=3,
-                           dtype=model.dtype)
-    sequence = synthetic_sequence(model, cameras=cameras, num_frames=NUM_FRAMES, fps=FPS, noise_px=0.0,
-                                  outlier_rate=0.0, hand_dropout=0.0, swap_view=None, seed=3)
-    params = {name: np.asarray(value, np.float32) for name, value in sequence.params.as_dict().items()}
-    params["betas"] = params["betas"][0]
-    save_cameras(cameras, folder / "calibration.json")
-    save_keypoints(sequence.keypoints, folder / "keypoints.npz")
-    save_fit(folder / "fit.npz", params=params, joints=sequence.joints,
-             reprojection_error_px=np.full((NUM_FRAMES, 3), 1.0), camera_names=cameras.names, fps=FPS,
-             model_name=model.name, model_sha256=model.sha256,
-             extra={"frame_index": np.arange(NUM_FRAMES), "swapped": np.zeros((3, NUM_FRAMES), bool),
-                    "interpolated": np.zeros(NUM_FRAMES, bool)})
-    videos = [_write_video(folder / f"{name}.mp4", NUM_FRAMES + 1, FPS) for name in cameras.names]
-    return {"folder": folder, "cameras": cameras, "videos": videos, "fit": folder / "fit.npz",
-            "calib": folder / "calibration.json", "keypoints": folder / "keypoints.npz"}
+    rig = make_rig(tmp_path_factory.mktemp("render_fit"), num_frames=NUM_FRAMES, fps=FPS)
+    rig["videos"] = [_write_video(rig["folder"] / f"{name}.mp4", NUM_FRAMES + 1, FPS) for name in rig["cameras"].names]
+    return rig
 
 
 def _calibration(rig, tmp_path, name: str, cameras) -> Path:

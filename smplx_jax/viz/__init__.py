@@ -26,13 +26,17 @@ from smplx_jax.viz._render import (
     tile_views,
 )
 from smplx_jax.viz._video import VideoWriter, video_codec
+from smplx_jax.viz._viewer import FitViewer, ViewerScene, detection_rays, start_viewer
 
 __all__ = [
+    "FitViewer",
     "Fragments",
     "OverlayFrame",
     "OverlayStyle",
     "StageCost",
     "VideoWriter",
+    "ViewerScene",
+    "detection_rays",
     "draw_holistic",
     "draw_keypoints",
     "draw_overlay",
@@ -46,6 +50,7 @@ __all__ = [
     "render_mesh",
     "render_overlay",
     "scaled_intrinsics",
+    "start_viewer",
     "tile_views",
     "video_codec",
 ]

@@ -1,0 +1,167 @@
+"""A screenshot of `smplx-jax view` in headless Chromium (what tests/test_view.py checks and the README shows).
+
+    python tools/viewer_screenshot.py FIT OUT.png [--size 1280x800] [-- more `smplx-jax view` options]
+
+Starts `smplx-jax view FIT --paused` on a free local port, waits for the URL it prints, loads it in Debian's
+Chromium (`apt-get install chromium`) with the flags this machine needs (no sandbox as root, no GPU, no background
+networking: there is no internet), lets the page render for a few seconds, saves the PNG, and stops
+the viewer. Chromium is driven over its DevTools protocol on a local port (open, wait for the canvas, wait a few
+seconds, capture): its `--screenshot --virtual-time-budget` mode now and then never returns while the page keeps a
+websocket busy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+CHROMIUM = "chromium"
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                  "--enable-unsafe-swiftshader", "--hide-scrollbars")
+"""--enable-unsafe-swiftshader: WebGL in software (no GPU here)."""
+URL_TIMEOUT_S = 180.0
+"""How long the viewer may take to start (it poses every frame; the first run compiles the forward pass)."""
+BROWSER_TIMEOUT_S = 60.0
+SETTLE_S = 6.0
+"""Seconds the page draws, after its canvas appears, before the screenshot (receiving the scene, WebGL in software)."""
+
+
+def chromium() -> str | None:
+    """The Chromium executable, or None when it is not installed."""
+    return shutil.which(CHROMIUM) or shutil.which("chromium-browser")
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def browser_screenshot(browser: str, url: str, size: tuple[int, int], *, settle_s: float = SETTLE_S) -> bytes:
+    """PNG bytes of `url` in headless Chromium, driven over the DevTools protocol on a local port: open the page,
+    wait until its 3D canvas exists, let it draw for `settle_s` seconds of real time, capture."""
+    import base64
+    import json
+    import urllib.request
+
+    from websockets.sync.client import connect
+
+    port = free_port()
+    with tempfile.TemporaryDirectory(prefix="smplx-jax-chromium-") as profile:
+        process = subprocess.Popen([browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                                    f"--window-size={size[0]},{size[1]}", "--remote-debugging-address=127.0.0.1",
+                                    f"--remote-debugging-port={port}", "about:blank"],
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            deadline = time.monotonic() + BROWSER_TIMEOUT_S
+            while True:  # the DevTools endpoint comes up a moment after the process
+                try:
+                    with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as answer:
+                        pages = [t for t in json.load(answer) if t.get("type") == "page"]
+                    if pages:
+                        break
+                except OSError:
+                    pass
+                if time.monotonic() > deadline or process.poll() is not None:
+                    raise RuntimeError(f"chromium's DevTools endpoint did not come up (exit {process.poll()})")
+                time.sleep(0.2)
+            with connect(pages[0]["webSocketDebuggerUrl"], max_size=None, open_timeout=30) as socket_:
+                counter = iter(range(1, 1_000_000))
+
+                def call(method: str, **params):
+                    ident = next(counter)
+                    socket_.send(json.dumps({"id": ident, "method": method, "params": params}))
+                    while True:
+                        message = json.loads(socket_.recv(timeout=BROWSER_TIMEOUT_S))
+                        if message.get("id") == ident:
+                            if "error" in message:
+                                raise RuntimeError(f"chromium {method}: {message['error']}")
+                            return message.get("result", {})
+
+                call("Emulation.setDeviceMetricsOverride", width=size[0], height=size[1], deviceScaleFactor=1,
+                     mobile=False)  # the page's viewport, exactly (the window's size includes its frame)
+                call("Page.navigate", url=url)
+                while True:
+                    found = call("Runtime.evaluate", expression="document.querySelectorAll('canvas').length")
+                    if found.get("result", {}).get("value", 0) > 0:
+                        break
+                    if time.monotonic() > deadline:
+                        raise RuntimeError(f"{url}: no canvas within {BROWSER_TIMEOUT_S:.0f} s")
+                    time.sleep(0.2)
+                time.sleep(settle_s)
+                return base64.b64decode(call("Page.captureScreenshot", format="png")["data"])
+        finally:
+            process.terminate()
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+
+
+def screenshot_viewer(fit: Path, out: Path, *, size: tuple[int, int] = (1280, 800), extra: tuple[str, ...] = (),
+                      settle_s: float = SETTLE_S) -> str:
+    """Start the viewer of `fit`, save a screenshot of its page to `out`; returns the URL it served."""
+    browser = chromium()
+    if browser is None:
+        raise RuntimeError("chromium is not installed (apt-get install chromium)")
+    command = [sys.executable, "-m", "smplx_jax.cli", "view", str(fit), "--paused", "--port", str(free_port()),
+               *extra]
+    log = tempfile.TemporaryFile(mode="w+")  # not a pipe: a full pipe would stall the server
+    viewer = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=log, text=True,
+                              env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        url = _wait_for_url(viewer, log)
+        Path(out).write_bytes(browser_screenshot(browser, url, size, settle_s=settle_s))
+        return url
+    finally:
+        viewer.send_signal(signal.SIGINT)
+        try:
+            viewer.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            viewer.kill()
+            viewer.wait()
+        if viewer.stdout is not None:
+            viewer.stdout.close()
+        log.close()
+
+
+def _wait_for_url(viewer: subprocess.Popen, log) -> str:
+    assert viewer.stdout is not None
+    deadline = time.monotonic() + URL_TIMEOUT_S
+    while time.monotonic() < deadline:
+        line = viewer.stdout.readline()
+        if not line:
+            code = viewer.wait()
+            log.seek(0)
+            raise RuntimeError(f"smplx-jax view ended (exit {code}) before printing its URL: {log.read()[-2000:]}")
+        if " at http://" in line:
+            return line.split(" at ", 1)[1].split()[0]
+    raise RuntimeError(f"smplx-jax view printed no URL within {URL_TIMEOUT_S:.0f} s")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("fit", type=Path)
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--size", default="1280x800", help="window WxH (default 1280x800)")
+    argv = sys.argv[1:]
+    extra = argv[argv.index("--") + 1 :] if "--" in argv else []
+    args = parser.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    url = screenshot_viewer(args.fit, args.out, size=(width, height), extra=tuple(extra))
+    print(f"wrote {args.out} (screenshot of {url})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
