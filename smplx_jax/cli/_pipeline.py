@@ -240,6 +240,7 @@ def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, gl
             camera_names=result.camera_names, fps=result.fps, model_name=result.model_name,
             model_sha256=result.model_sha256,
             extra={"interpolated": np.asarray(result.interpolated, bool), "swapped": np.asarray(result.swapped, bool),
+                   "rejected": np.asarray(result.rejected, bool),
                    "frame_index": frame_start + np.arange(result.num_frames),
                    "quality": np.array(result.quality.to_json()),
                    "landmark_offsets": np.asarray(result.landmark_offsets, np.float64)}),
@@ -275,12 +276,26 @@ def summary(result, seconds: float, *, parts: str) -> str:
     swapped = np.asarray(result.swapped)
     repaired = [f"{name} {int(swapped[c].sum())} frames" for c, name in enumerate(names) if swapped[c].any()]
     lines.append(f"left/right swaps repaired: {', '.join(repaired) if repaired else 'none'}")
+    rejected = np.asarray(result.rejected)
+    left_out = [f"{name} {frame_runs(np.flatnonzero(rejected[c]))}" for c, name in enumerate(names) if rejected[c].any()]
+    lines.append(f"views left out where they follow someone else: {', '.join(left_out) if left_out else 'none'}")
     interpolated = np.flatnonzero(np.asarray(result.interpolated))
     shown = ", ".join(str(f) for f in interpolated[:10]) + (" ..." if len(interpolated) > 10 else "")
     lines.append(f"interpolated frames (torso not seen by two views): "
                  f"{f'{len(interpolated)} ({shown})' if len(interpolated) else 'none'}")
     lines.append(str(result.quality))
     return "\n".join(lines)
+
+
+def frame_runs(frames) -> str:
+    """'12 frames (5-12, 40-43)': a count and the runs of consecutive frame indices."""
+    import numpy as np
+
+    frames = np.asarray(frames)
+    breaks = np.flatnonzero(np.diff(frames) > 1) + 1
+    runs = [f"{r[0]}-{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in np.split(frames, breaks) if len(r)]
+    shown = ", ".join(runs[:6]) + (", ..." if len(runs) > 6 else "")
+    return f"{len(frames)} frames ({shown})"
 
 
 def parts_text(config) -> str:

@@ -91,6 +91,9 @@ class FitConfig:
     """Frames shared by neighbouring windows, blended linearly so that the seams are invisible."""
     swap_repair: bool = True
     """Detect and undo stretches of frames where a view's left and right labels are swapped."""
+    reject_other_subject: bool = True
+    """Leave out the view-frames whose detections follow someone else (a bystander), found by their torso's
+    disagreement with the other views (``fitting._start.detect_other_subject``; three or more views)."""
     landmark_offsets: bool = True
     """Learn where the detector's body landmarks sit on this person (MoSh-style): one 3D offset per fitted body
     landmark, in the frame of the joint it is attached to, shared by all frames like the betas and solved with them

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Sequence
 from typing import Callable
 
 import equinox as eqx
@@ -16,14 +17,15 @@ from jaxtyping import Array, Float
 from smplx_jax.cameras import Cameras, project_np
 from smplx_jax.fitting._cache import enable_compilation_cache
 from smplx_jax.fitting._config import FitConfig
-from smplx_jax.fitting._posing import FrameConstants
+from smplx_jax.fitting._posing import FrameConstants, offset_contribution
 from smplx_jax.fitting._problem import FitProblem, prepare
 from smplx_jax.fitting._quality import FitQuality, assess_fit, detection_size_px
+from smplx_jax.fitting._sharded import solve_windows, stack_windows, window_devices, window_mesh
 from smplx_jax.fitting._stages import Stage
 from smplx_jax.fitting._variables import Layout
-from smplx_jax.landmarks import NUM_BODY_LANDMARKS, Keypoints
+from smplx_jax.landmarks import NUM_BODY_LANDMARKS, NUM_LANDMARKS, Keypoints
 from smplx_jax.model import BodyParams, SMPLXModel, pose_points
-from smplx_jax.solvers import SolveSettings, solve_sequence
+from smplx_jax.solvers import SequenceProblem, SolveSettings, SolveStats, solve_sequence
 
 SHAPE_SAMPLE_FRAMES = 128
 """Sequences longer than one window solve the shared betas first on this many evenly spread frames."""
@@ -69,10 +71,15 @@ class FitResult:
         params: BodyParams with a leading F axis (betas repeated per frame; the shared value is ``betas``).
         betas: (B,) the body shape shared by the sequence.
         joints: (F, 127, 3) world metres.
+        landmarks: (F, 553, 3) the fitted MediaPipe Holistic landmarks, world metres, with the learnt offsets (what
+            the fit reprojects into the views); NaN for landmarks it did not fit.
+        landmark_offsets: (33, 3) where each body landmark sits relative to the model map, metres in the frame of
+            the joint it is attached to (FitConfig.landmark_offsets); NaN where none was learnt or used.
         reprojection_error_px: (F, C) mean pixel error of the body keypoints used in each view, NaN where the view
             saw none.
         interpolated: (F,) frames without enough detections, filled from their neighbours.
         swapped: (C, F) view-frames whose left/right labels were found swapped and repaired.
+        rejected: (C, F) view-frames left out because their detections follow someone else.
         camera_names, fps, model_name, model_sha256: provenance.
         stats: :class:`FitStats`.
         quality: :class:`~smplx_jax.fitting.FitQuality`, the quality gate's verdict (``print(result.quality)``;
@@ -82,9 +89,12 @@ class FitResult:
     params: BodyParams
     betas: np.ndarray
     joints: np.ndarray
+    landmarks: np.ndarray
+    landmark_offsets: np.ndarray
     reprojection_error_px: np.ndarray
     interpolated: np.ndarray
     swapped: np.ndarray
+    rejected: np.ndarray
     camera_names: tuple[str, ...]
     fps: float
     model_name: str
@@ -125,8 +135,14 @@ def solve_settings(config: FitConfig, stage: Stage, cg_iterations: int | None = 
 
 
 def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.ndarray,
-              progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray, StageStats]:
-    """Solve one stage over the sequence, in overlapping windows when it is long; returns (base, betas, stats)."""
+              progress: Progress | None = None, devices: Sequence[jax.Device] | None = None
+              ) -> tuple[np.ndarray, np.ndarray, StageStats]:
+    """Solve one stage over the sequence, in overlapping windows when it is long; returns (base, betas, stats).
+
+    With k > 1 ``devices`` (default: JAX's local devices, :func:`~smplx_jax.fitting._sharded.window_devices`), the
+    windows are solved k at a time, one per device (``jax.shard_map`` over the stacked windows); each window's
+    solution is the one the single-device loop finds.
+    """
     t0 = time.perf_counter()
     config, num_frames = problem.config, problem.num_frames
     free = np.asarray(stage.free(problem.layout))
@@ -142,16 +158,20 @@ def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.nda
         stage = stage.with_fixed_shape()
     results, stats = [], []
     whole = problem.sequence_problem(stage, base, betas)  # data and constants built once, sliced per window
-    for start, stop in spans:
-        frames = slice(start, stop)
-        y, st = solve_sequence(whole.select_frames(frames), problem.start(stage, base, betas, frames),
-                               solve_settings(config, stage))
-        results.append((start, stop, np.asarray(y.frames)))
-        stats.append(st)
-        if stage.solve_shape:
-            betas = np.asarray(y.shared)
-        if progress is not None:
-            progress(stage.name, stop, num_frames)
+    spread = window_devices(devices)[:len(spans)]
+    if len(spread) > 1:  # independent windows (the shape is fixed when there are several), k at a time
+        results, stats = _solve_spread(problem, stage, whole, base, betas, spans, spread, progress)
+    else:
+        for start, stop in spans:
+            frames = slice(start, stop)
+            y, st = solve_sequence(whole.select_frames(frames), problem.start(stage, base, betas, frames),
+                                   solve_settings(config, stage))
+            results.append((start, stop, np.asarray(y.frames)))
+            stats.append(st)
+            if stage.solve_shape:
+                betas = np.asarray(y.shared)
+            if progress is not None:
+                progress(stage.name, stop, num_frames)
     base = base.copy()
     base[:, free] = blend_windows(results, num_frames) if len(results) > 1 else results[0][2]
     summary = StageStats(
@@ -162,6 +182,30 @@ def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.nda
     return base, betas, summary
 
 
+def _solve_spread(problem: FitProblem, stage: Stage, whole: SequenceProblem, base: np.ndarray, betas: np.ndarray,
+                  spans: list[tuple[int, int]], devices: Sequence[jax.Device], progress: Progress | None
+                  ) -> tuple[list[tuple[int, int, np.ndarray]], list[SolveStats]]:
+    """The windows ``spans`` solved in groups of len(devices), one window per device (the last group padded with
+    copies of its last window, whose solutions are dropped); (start, stop, frames) and stats per window."""
+    mesh, size, count = window_mesh(devices), spans[0][1] - spans[0][0], len(devices)
+    settings = solve_settings(problem.config, stage)
+    results: list[tuple[int, int, np.ndarray]] = []
+    stats: list[SolveStats] = []
+    for first in range(0, len(spans), count):
+        group = spans[first:first + count]
+        padded = group + [group[-1]] * (count - len(group))
+        starts = [problem.start(stage, base, betas, slice(a, b)) for a, b in padded]
+        y0 = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *starts)
+        y, st = solve_windows(stack_windows(whole, [a for a, _ in padded], size), y0, settings, mesh)
+        solved = np.asarray(y.frames)
+        for w, (start, stop) in enumerate(group):
+            results.append((start, stop, solved[w]))
+            stats.append(jax.tree_util.tree_map(lambda leaf: leaf[w], st))
+        if progress is not None:
+            progress(stage.name, group[-1][1], problem.num_frames)
+    return results, stats
+
+
 def _result_name(result) -> str:
     for name in ("successful", "nonlinear_max_steps_reached", "nonlinear_divergence"):
         if result == getattr(optx.RESULTS, name):
@@ -170,7 +214,8 @@ def _result_name(result) -> str:
 
 
 def fit(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitConfig | None = None, *,
-        progress: Progress | None = None) -> FitResult:
+        progress: Progress | None = None, devices: Sequence[jax.Device] | None = None,
+        landmark_offsets: np.ndarray | None = None) -> FitResult:
     """Fit the model to a multi-view keypoint sequence.
 
     Stages (:func:`~smplx_jax.fitting.fit_stages`): swap repair and triangulation; shape from bone lengths and
@@ -184,6 +229,11 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitCo
         keypoints: :class:`smplx_jax.landmarks.Keypoints` (C views, F frames).
         config: :class:`FitConfig` (defaults if None).
         progress: optional callback ``(stage: str, frames_done: int, frames_total: int)``.
+        devices: JAX devices a long sequence's windows are spread over, one window per device at a time (default
+            ``jax.local_devices()``; ``[jax.devices()[0]]`` keeps to one device). The result is the single-device
+            fit's.
+        landmark_offsets: (33, 3) where the body landmarks sit on this person, from an earlier fit of them
+            (``FitResult.landmark_offsets``, NaN where none): kept fixed instead of learnt.
 
     JAX's persistent compilation cache is turned on at the first call (``SMPLX_JAX_CACHE``: its folder, or ``off``).
 
@@ -192,18 +242,23 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitCo
     """
     enable_compilation_cache()
     t_start = time.perf_counter()
-    problem = prepare(model, cameras, keypoints, config)
+    problem = prepare(model, cameras, keypoints, config, landmark_offsets=landmark_offsets)
     timings = dict(problem.timings)
-    base, betas = problem.base.copy(), problem.betas
+    base, shared = problem.base.copy(), problem.shared_start
     stage_stats = []
     for stage in problem.stages:
-        base, betas, stats = run_stage(problem, stage, base, betas, progress)
+        base, shared, stats = run_stage(problem, stage, base, shared, progress, devices)
         timings[f"stage_{stage.name}_s"] = stats.seconds
         stage_stats.append(stats)
-    params = problem.params(base, betas)
+    params = problem.params(base, shared)
+    betas, offsets = problem.split_shared(shared)
     last = problem.stages[-1]
-    keypoints_3d, joints = posed_keypoints(problem.constants(last, betas)["frame"], problem.layout,
+    keypoints_3d, joints = posed_keypoints(problem.constants(last, shared)["frame"], problem.layout,
                                            jnp.asarray(base, model.dtype), jnp.asarray(betas, model.dtype))
+    landmarks = np.full((problem.num_frames, NUM_LANDMARKS, 3), np.nan)
+    landmarks[:, problem.landmarks(last)] = np.asarray(keypoints_3d)
+    offsets_33 = np.full((NUM_BODY_LANDMARKS, 3), np.nan)
+    offsets_33[problem.offset_landmarks] = offsets
     error = reprojection_error(problem.cameras, np.asarray(keypoints_3d)[:, :NUM_BODY_LANDMARKS],
                                problem.stacked[:, :, :NUM_BODY_LANDMARKS], problem.config.body_confidence_threshold)
     quality = assess_fit(reprojection_error_px=error, body_size_px=detection_size_px(
@@ -211,8 +266,9 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitCo
         joints=np.asarray(joints), interpolated=~problem.placed, camera_names=problem.cameras.names)
     timings["total_s"] = time.perf_counter() - t_start
     return FitResult(
-        params=params, betas=np.asarray(betas), joints=np.asarray(joints), reprojection_error_px=error,
-        interpolated=~problem.placed, swapped=problem.swapped, camera_names=tuple(problem.cameras.names),
+        params=params, betas=np.asarray(betas), joints=np.asarray(joints), landmarks=landmarks,
+        landmark_offsets=offsets_33, reprojection_error_px=error,
+        interpolated=~problem.placed, swapped=problem.swapped, rejected=problem.rejected, camera_names=tuple(problem.cameras.names),
         fps=problem.fps, model_name=model.name, model_sha256=model.sha256,
         stats=FitStats(stages=tuple(stage_stats), timings=timings), quality=quality,
     )
@@ -224,7 +280,10 @@ def posed_keypoints(constants: FrameConstants, layout: Layout, base: Float[Array
     """Fitted keypoints and the 127 joints of every frame from its per-frame vector and the shared betas."""
     def one(b):
         out = pose_points(constants.points_model, BodyParams(betas=betas, **layout.unpack(b)))
-        return constants.keypoints.gather(out.joints, out.points), out.joints
+        keypoints = constants.keypoints.gather(out.joints, out.points)
+        if constants.num_offsets:
+            keypoints = keypoints + offset_contribution(constants, out.rotations, constants.offsets)[0]
+        return keypoints, out.joints
 
     return jax.vmap(one)(base)
 

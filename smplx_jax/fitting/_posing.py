@@ -12,7 +12,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, Int
 
 from smplx_jax.fitting._variables import FIRST_JOINT, Layout, is_pca_hand
 from smplx_jax.landmarks import KeypointTable

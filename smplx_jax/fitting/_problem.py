@@ -20,7 +20,7 @@ from smplx_jax.fitting._config import FitConfig
 from smplx_jax.fitting._posing import FrameConstants
 from smplx_jax.fitting._stages import Stage, StageFunction, fit_stages
 from smplx_jax.fitting._terms import Reprojection
-from smplx_jax.fitting._start import (detect_swaps, fit_shape_to_bones, place_globally, repair_swaps,
+from smplx_jax.fitting._start import (detect_other_subject, detect_swaps, fit_shape_to_bones, place_globally, repair_swaps,
                                      rest_landmarks_affine)
 from smplx_jax.fitting._variables import Layout
 from smplx_jax.landmarks import (KIND_NONE, KIND_POINT, MEDIAPIPE_FOR_IBUG_17_67, NUM_BODY_LANDMARKS, KeypointTable,
@@ -95,6 +95,8 @@ class FitProblem:
     """(C, F, 553, 3) detections after the swap repair."""
     swapped: np.ndarray
     """(C, F) view-frames found swapped and repaired."""
+    rejected: np.ndarray
+    """(C, F) view-frames left out because they follow someone else (their detections weigh nothing)."""
     placed: np.ndarray
     """(F,) frames whose torso was triangulated (the others are interpolated)."""
     triangulation: Triangulation
@@ -273,6 +275,10 @@ def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: F
         repaired = repair_swaps(parts, swapped)
         stacked = np.concatenate([repaired["body"], repaired["left_hand"], repaired["right_hand"],
                                   stacked[:, :, hands[1]:]], axis=2)
+    rejected = (detect_other_subject(cameras, stacked[:, :, :NUM_BODY_LANDMARKS]) if config.reject_other_subject
+                else np.zeros((len(cameras.names), num_frames), bool))
+    if rejected.any():  # every part of those view-frames: their detections are of someone else
+        stacked = np.where(rejected[:, :, None, None], stacked * np.array([1.0, 1.0, 0.0]), stacked)
     tri = triangulate(cameras, stacked[:, :, :NUM_BODY_LANDMARKS], min_confidence=config.body_confidence_threshold)
     timings["triangulate_s"] = time.perf_counter() - t_start
 
@@ -301,7 +307,7 @@ def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: F
     return FitProblem(
         model=model, cameras=cameras, config=config, layout=layout,
         stages=fit_stages(config, part_runs(chosen), solve_shape), chosen=chosen,
-        stacked=np.nan_to_num(stacked), swapped=swapped, placed=placed, triangulation=tri, betas=betas,
+        stacked=np.nan_to_num(stacked), swapped=swapped, rejected=rejected, placed=placed, triangulation=tri, betas=betas,
         offset_landmarks=offset_landmarks, offset_joints=offset_joints, offsets=offsets, solve_offsets=solve_offsets,
         base=layout.pack(base, (num_frames,)), points_model=points_model, vertex_ids=vertex_ids,
         fps=float(keypoints.fps), timings=timings,

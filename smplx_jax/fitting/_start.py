@@ -142,6 +142,96 @@ def detect_swaps(cameras: Cameras, body: np.ndarray) -> np.ndarray:
     return swapped
 
 
+OTHER_MIN_PX = 40.0
+"""A view-frame follows someone else when its torso lies farther than this from where the other views put it ..."""
+OTHER_MIN_TORSO_FRACTION = 0.5
+"""... and farther than this fraction of its torso's size (the mean shoulder-to-hip distance in that view)."""
+OTHER_MIN_FRAMES = 3
+"""Such view-frames come in runs (a bystander crossing): shorter runs are taken as noise."""
+TORSO_CONFIDENCE = 0.5
+
+
+def detect_other_subject(cameras: Cameras, body: np.ndarray) -> np.ndarray:
+    """Find view-frames whose detections follow someone else (a bystander): the view's torso (shoulders and hips)
+    lies far from the triangulation of the other views, in pixels and as a fraction of the torso's size in the view.
+
+    Needs three or more views (with two there is no independent reference). A frame keeps at least two views: the
+    view-frames that disagree most are left out first, while two or more views that see the torso remain.
+
+    Args:
+        cameras: C cameras.
+        body: (C, F, 33, 3) body keypoints (after the swap repair).
+    Returns:
+        (C, F) bool: leave these view-frames out.
+    """
+    num_cameras, num_frames = body.shape[:2]
+    rejected = np.zeros((num_cameras, num_frames), bool)
+    if num_cameras < 3:
+        return rejected
+    torso = body[:, :, TORSO]
+    seen = np.asarray((torso[..., 2] > TORSO_CONFIDENCE).all(-1))  # (C, F)
+    size = 0.5 * (np.linalg.norm(torso[:, :, 0, :2] - torso[:, :, 2, :2], axis=-1)
+                  + np.linalg.norm(torso[:, :, 1, :2] - torso[:, :, 3, :2], axis=-1))
+    views = [cameras.select([name]) for name in cameras.names]
+    current = body.copy()
+    # like the swap repair: the worst view of a frame first, then the others judged again (a view that follows
+    # someone else spoils the references of the others)
+    for _ in range(num_cameras - 2):
+        error = _torso_error(views, triangulate_leave_one_out(cameras, current, min_confidence=TORSO_CONFIDENCE),
+                             torso, seen)
+        far = (error > OTHER_MIN_PX) & (error > OTHER_MIN_TORSO_FRACTION * size) & ~rejected
+        far = np.stack([_drop_short_runs(row, OTHER_MIN_FRAMES) for row in far])
+        remaining = (seen & ~rejected).sum(0)
+        # of a frame's far views, leave out the one whose absence makes the remaining views agree best (the farthest
+        # by its own error can be a view judged against references that the culprit spoils)
+        score = np.full((num_cameras, num_frames), np.inf)
+        for view in np.flatnonzero(far.any(1)):
+            trial = current.copy()
+            trial[view, :, :, 2] = 0.0
+            kept = seen & ~rejected
+            kept[view] = False
+            score[view] = np.where(far[view], _agreement(cameras, views, trial, torso, kept), np.inf)
+        best = np.argmin(score, axis=0)
+        frames = np.flatnonzero(far.any(0) & (remaining > 2) & np.isfinite(score.min(0)))
+        if not len(frames):
+            break
+        rejected[best[frames], frames] = True
+        current[best[frames], frames, :, 2] = 0.0
+    # a view-frame left out but in agreement with the views that remain was blamed for another's fault: it returns
+    error = _torso_error(views, triangulate_leave_one_out(cameras, current, min_confidence=TORSO_CONFIDENCE),
+                         torso, seen)
+    agrees = ~((error > OTHER_MIN_PX) & (error > OTHER_MIN_TORSO_FRACTION * size))
+    rejected &= ~agrees
+    return np.stack([_drop_short_runs(row, OTHER_MIN_FRAMES) for row in rejected])
+
+
+def _agreement(cameras: Cameras, views: list[Cameras], body: np.ndarray, torso: np.ndarray, kept: np.ndarray
+               ) -> np.ndarray:
+    """(F,) mean over the ``kept`` (C, F) views of their torso's median pixel distance from the triangulation of
+    those views together (inf where fewer than two are kept)."""
+    points = triangulate(cameras, body, min_confidence=TORSO_CONFIDENCE).points[:, TORSO]  # (F, 4, 3)
+    total, count = np.zeros(body.shape[1]), kept.sum(0)
+    for view, camera in enumerate(views):
+        pixels, _ = project_np(camera, np.nan_to_num(points))
+        distance = np.median(np.linalg.norm(pixels[:, 0] - torso[view, :, :, :2], axis=-1), axis=-1)
+        total += np.where(kept[view] & np.isfinite(distance), distance, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where((count >= 2) & np.isfinite(points).all(-1).all(-1), total / np.maximum(count, 1), np.inf)
+
+
+def _torso_error(views: list[Cameras], references: np.ndarray, torso: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """(C, F) median pixel distance of each view's detected torso (C, F, 4, 3) from the triangulation of the other
+    views (references (C, F, 33, 3)); NaN where either is missing."""
+    error = np.full(seen.shape, np.nan)
+    for view, camera in enumerate(views):
+        points = references[view][:, TORSO]  # (F, 4, 3)
+        pixels, depth = project_np(camera, np.nan_to_num(points))
+        distance = np.linalg.norm(pixels[:, 0] - torso[view, :, :, :2], axis=-1)
+        ok = np.isfinite(points).all(-1).all(-1) & (depth[:, 0] > 0).all(-1) & seen[view]
+        error[view] = np.where(ok, np.median(distance, axis=-1), np.nan)
+    return error
+
+
 def _pixel_height(body: np.ndarray) -> np.ndarray:
     """(C, F) the subject's height in pixels: the span of its confident body landmarks (inf where none)."""
     seen = body[..., 2] > 0.5
