@@ -224,3 +224,28 @@ def test_errors(tmp_path):
         load_openpose(pose, fps=30, image_size=SIZE)
     with pytest.raises(FileNotFoundError, match=r"absent: keypoint file not found"):
         load_keypoints(tmp_path / "absent")
+
+
+def test_fit_command_passes_the_folder_options(tmp_path):
+    """`smplx-jax fit --keypoints FOLDER --keypoint-layout/--fps/--person` reach the reader; with a .npz they are
+    refused; bad values are one error line, exit code 2, before any fit."""
+    from test_cli_fit import run_cli
+
+    project = tmp_path / "project"
+    write_pose2sim(project, 26, frames=3)
+    write_videos(project)
+    cameras = random_cameras(np.random.default_rng(0), num_cameras=2)
+    save_cameras(cameras, tmp_path / "calib.json")
+    base = ["fit", "--calib", str(tmp_path / "calib.json"), "--out", str(tmp_path / "out")]
+    cases = [
+        (["--keypoints", str(project / "pose"), "--keypoint-layout", "coco17"], "expected 51 (COCO_17, as asked)"),
+        (["--keypoints", str(project / "pose"), "--person", "first"], "--person 'first'"),
+        (["--keypoints", str(project / "pose"), "--fps", "0"], "--fps 0"),
+        (["--keypoints", str(tmp_path / "k.npz"), "--fps", "30"], "apply to a folder of JSON keypoints"),
+    ]
+    for extra, fragment in cases:
+        code, _, stderr = run_cli(base + extra)
+        lines = stderr.strip().splitlines()
+        assert code == 2 and len(lines) == 1 and lines[0].startswith("smplx-jax fit: error: "), stderr
+        assert fragment in lines[0], (fragment, lines[0])
+        assert not (tmp_path / "out").exists()

@@ -37,7 +37,18 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--calib", required=True, type=Path,
                         help="calibration (our JSON, Pose2Sim TOML, EasyMocap folder, Qualisys .qca.txt)")
-    parser.add_argument("--keypoints", required=True, type=Path, help="keypoint file (.npz) from `smplx-jax detect`")
+    parser.add_argument("--keypoints", required=True, type=Path,
+                        help="keypoint file (.npz) from `smplx-jax detect`, or a folder of OpenPose / Pose2Sim JSON "
+                             "(one sub-folder per camera, e.g. a Pose2Sim project's pose/)")
+    parser.add_argument("--keypoint-layout", default=None,
+                        choices=["auto", "body25", "halpe26", "coco17", "coco133"],
+                        help="with a JSON folder: its layout (default auto, from the keypoint count)")
+    parser.add_argument("--fps", type=float, default=None,
+                        help="with a JSON folder: frames per second (default from the videos or Pose2Sim's "
+                             "Config.toml beside it)")
+    parser.add_argument("--person", default=None, metavar="best|N",
+                        help="with a JSON folder: which detected person (default best: the largest summed "
+                             "confidence per frame)")
     parser.add_argument("--out", required=True, type=Path, help="output folder (created if needed)")
     parser.add_argument("--frames", default=None, metavar="A:B",
                         help="fit keypoint frames A..B-1 (either end optional; default all)")
@@ -70,6 +81,25 @@ def fit_config(args: argparse.Namespace):
     return config
 
 
+def folder_options(args: argparse.Namespace) -> dict:
+    """The options of a JSON keypoint folder that the command line sets (ValueError for them with a .npz)."""
+    options: dict = {}
+    if args.keypoint_layout is not None:
+        options["layout"] = args.keypoint_layout
+    if args.fps is not None:
+        if not args.fps > 0:
+            raise ValueError(f"--fps {args.fps}: expected frames per second > 0")
+        options["fps"] = args.fps
+    if args.person is not None:
+        if args.person != "best" and not args.person.isdigit():
+            raise ValueError(f"--person {args.person!r}: expected 'best' or a person index 0, 1, ...")
+        options["person"] = args.person if args.person == "best" else int(args.person)
+    if options and not args.keypoints.is_dir():
+        raise ValueError(f"--keypoints {args.keypoints}: --keypoint-layout, --fps and --person apply to a folder of "
+                         "JSON keypoints; a .npz file records its layout and frame rate")
+    return options
+
+
 def run(args: argparse.Namespace) -> int:
     import smplx_jax
     from smplx_jax.cli._pipeline import (check_out_dir, fit_and_write, load_inputs, load_landmark_offsets,
@@ -77,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
 
     config = fit_config(args)
     cameras, keypoints, start = load_inputs(args.calib, args.keypoints, frames=args.frames, cameras=args.cameras,
-                                            by_order=args.by_order)
+                                            by_order=args.by_order, folder_options=folder_options(args))
     check_out_dir(args.out)
     model = smplx_jax.load_model(args.model)
     offsets = load_landmark_offsets(args.landmarks_from, model)

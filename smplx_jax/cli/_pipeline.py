@@ -70,12 +70,13 @@ def select_cameras(cameras, keypoints, text: str | None, *, source: Path):
 
 
 def load_inputs(calib: Path, keypoints_path: Path, *, frames: str | None = None, cameras: str | None = None,
-                by_order: bool = False, command: str = "fit"):
-    """(cameras, keypoints, first frame) for a fit: loaded, paired, the frames (``"A:B"``) and cameras selected."""
+                by_order: bool = False, command: str = "fit", folder_options: dict | None = None):
+    """(cameras, keypoints, first frame) for a fit: loaded, paired, the frames (``"A:B"``) and cameras selected.
+    ``folder_options`` go to the reader of a JSON keypoint folder (layout, fps, person)."""
     from smplx_jax.io import load_cameras, load_keypoints
 
     calibration = load_cameras(calib)
-    keypoints = load_keypoints(keypoints_path)
+    keypoints = load_keypoints(keypoints_path, **(folder_options or {}))
     start, stop = parse_frames(frames, keypoints.num_frames)
     calibration = fit_cameras(calibration, keypoints, by_order=by_order, command=command)
     calibration, keypoints = select_cameras(calibration, keypoints, cameras, source=keypoints_path)
