@@ -20,8 +20,9 @@ CODEC = "libx264"
 PIXEL_FORMAT = "yuv420p"
 DEFAULT_CRF = 23
 """libx264 constant rate factor: 0 lossless, 23 its default, 51 worst."""
-DEFAULT_PRESET = "veryfast"
-"""libx264 speed/size trade-off; "veryfast" encodes a 1920 x 854 frame in about 10 ms on one core."""
+DEFAULT_PRESET = "ultrafast"
+"""libx264 speed/size trade-off: "ultrafast" encodes a 1920 x 854 overlay frame in about 14 ms of CPU here, "veryfast"
+in about 80 ms (its files are about 3x smaller); the overlay is drawn faster than the slower presets encode it."""
 
 
 def _rate(fps: float) -> Fraction:
