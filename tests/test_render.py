@@ -357,3 +357,29 @@ def test_render_command_unpairable_videos(scene, tmp_path, capsys):
     twice[twice.index("--videos") + 2] = twice[twice.index("--videos") + 1]
     assert cli.main(twice) == 2
     assert "given more than once" in capsys.readouterr().err
+
+
+def test_shared_normals_draw_the_same_picture():
+    from smplx_jax.viz._render import mesh_normals
+
+    vertices, faces = _cube([0.0, 0.0, 4.0], 0.5)
+    rotation = cv2.Rodrigues(np.array([0.3, 0.6, 0.1]))[0]
+    turned = (vertices - [0.0, 0.0, 4.0]) @ rotation.T + [0.0, 0.0, 4.0]
+    R = cv2.Rodrigues(np.array([0.0, 0.2, 0.0]))[0]
+    t = np.array([0.5, 0.0, 0.3])
+    alone = render_mesh(_background(), turned, faces, K, NO_DIST, R, t)
+    shared = render_mesh(_background(), turned, faces, K, NO_DIST, R, t, normals=mesh_normals(turned, faces))
+    np.testing.assert_array_equal(alone, shared)
+    assert _changed(_background(), alone).sum() > 500
+
+
+def test_small_circles_are_set_by_indexing():
+    points = np.array([[10.0, 10.0], [0.0, 5.0], [159.4, 119.6], [-3.0, 50.0]])
+    image = draw_keypoints(_background(), points, None, (0, 0, 255), radius=1)
+    changed = _changed(_background(), image)
+    for x, y in ((10, 10), (11, 10), (9, 10), (10, 11), (10, 9), (0, 5), (1, 5), (159, 119)):
+        assert tuple(image[y, x]) == (0, 0, 255), (x, y)
+    assert not changed[11, 11] and not changed[50, :2].any()  # a plus, not a square; off-image points skipped
+    assert changed.sum() == 5 + 4 + 1
+    # (10, 10) whole; (0, 5) loses its left arm; (159.4, 119.6) rounds to (159, 120), below the image: only its arm
+    # (159, 119) lands inside.

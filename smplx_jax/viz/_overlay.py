@@ -14,7 +14,8 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 
 from smplx_jax.landmarks import PART_OFFSETS
-from smplx_jax.viz._render import draw_keypoints, project_vertices, put_label, render_mesh, resize_image, tile_views
+from smplx_jax.viz._render import (draw_keypoints, mesh_normals, project_vertices, put_label, render_mesh, resize_image,
+                                   tile_views)
 
 DETECTION_COLOR = (0, 220, 0)  # BGR green: the detections
 REPROJECTION_COLOR = (0, 0, 255)  # BGR red: the fitted model's keypoints projected into the view
@@ -107,6 +108,7 @@ def draw_overlay(style: OverlayStyle, frame: OverlayFrame) -> np.ndarray:
     if len(frame.images) != len(style.names):
         raise ValueError(f"{len(frame.images)} images for {len(style.names)} views {list(style.names)}")
     views = []
+    normals = mesh_normals(frame.vertices, style.faces)  # once for all views
     finite = np.isfinite(frame.points).all(axis=-1)
     points = np.where(finite[:, None], frame.points, 0.0)
     for c, (name, image) in enumerate(zip(style.names, frame.images)):
@@ -115,7 +117,7 @@ def draw_overlay(style: OverlayStyle, frame: OverlayFrame) -> np.ndarray:
             image = resize_image(image, (style.cell_width, int(round(image.shape[0] * scale))))
         K = scaled_intrinsics(style.K[c], scale)
         view = render_mesh(image, frame.vertices, style.faces, K, style.dist[c], style.R[c], style.t[c],
-                           alpha=style.alpha, mode="wireframe" if style.wireframe else "shaded")
+                           alpha=style.alpha, mode="wireframe" if style.wireframe else "shaded", normals=normals)
         radius = max(1, int(round(style.cell_width / 320)))
         if frame.detections is not None:
             xy, conf = frame.detections[c, :, :2], frame.detections[c, :, 2]

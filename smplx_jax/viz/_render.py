@@ -90,6 +90,28 @@ def vertex_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return normals / np.where(length > 0, length, 1.0)
 
 
+@dataclass(frozen=True)
+class MeshNormals:
+    """World-space normals of one posed mesh, shared by every view that draws it (`mesh_normals`).
+
+    Attributes:
+        vertex: (V, 3) unit area-weighted vertex normals.
+        face: (Fc, 3) face normals, length twice the triangle's area (counter-clockwise seen from outside).
+    """
+
+    vertex: np.ndarray
+    face: np.ndarray
+
+
+def mesh_normals(vertices: np.ndarray, faces: np.ndarray) -> MeshNormals:
+    """The `MeshNormals` of a mesh (V, 3) world metres, (Fc, 3) triangles: compute once per frame, draw in every view
+    (a rotation turns normals like points, so each camera only rotates them)."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    tri = vertices[faces]
+    return MeshNormals(vertex_normals(vertices, faces), np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+
+
 def _box_candidates(start: int, stop: int, box_w, counts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(owner, du, dv) of every pixel in the bounding boxes of triangles start..stop-1 (the general path, for big
     triangles): owner indexes the kept triangles, (du, dv) is the offset from the box corner."""
@@ -257,6 +279,7 @@ def render_mesh(
     color: tuple[int, int, int] = DEFAULT_MESH_COLOR,
     alpha: float = 0.7,
     line_thickness: int = 1,
+    normals: MeshNormals | None = None,
 ) -> np.ndarray:
     """Draw a mesh over an image as seen by one OpenCV camera.
 
@@ -269,6 +292,7 @@ def render_mesh(
         color: BGR colour of the mesh.
         alpha: opacity of the mesh over the image, in [0, 1].
         line_thickness: wireframe line width, pixels.
+        normals: the mesh's `mesh_normals`, when several views draw the same mesh (default: computed here).
 
     Returns:
         (H, W, 3) uint8, a new image.
@@ -289,15 +313,19 @@ def render_mesh(
 
     points = camera_points(vertices, R, t)  # (V, 3) camera frame
     pixels, depth = project_vertices(vertices, K, dist, R, t)
-    tri = points[faces]
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    front = np.einsum("fi,fi->f", normal, tri[:, 0]) < 0  # normal points back towards the camera centre
+    R = np.asarray(R, dtype=np.float64)
+    if normals is None:
+        normals = mesh_normals(vertices, faces)
+    # A face is seen from the front when its normal points back towards the camera centre: n . (x0 - C) < 0 in
+    # world coordinates, with C = -R^T t (the same sign as n_cam . x0_cam, R being a rotation).
+    centre = -R.T @ np.asarray(t, dtype=np.float64).reshape(3)
+    front = np.einsum("fi,fi->f", normals.face, vertices[faces[:, 0]] - centre) < 0
     fragments = rasterize(pixels, depth, faces, image.shape[:2], front=front)
     out = image.copy()
     if mode == "shaded":
-        normals = vertex_normals(points, faces)
+        vertex = normals.vertex @ R.T  # camera frame
         view = -points / np.maximum(np.linalg.norm(points, axis=-1, keepdims=True), 1e-12)
-        lambert = np.clip(np.einsum("vi,vi->v", normals, view), 0.0, 1.0)  # (V,)
+        lambert = np.clip(np.einsum("vi,vi->v", vertex, view), 0.0, 1.0)  # (V,)
         intensity = np.einsum("mi,mi->m", fragments.bary, lambert[faces[fragments.face]])
         shade = (AMBIENT + (1.0 - AMBIENT) * intensity)[:, None] * np.asarray(color, dtype=np.float64)
         flat = out.reshape(-1, 3)
@@ -353,6 +381,13 @@ def draw_keypoints(
     height, width = out.shape[:2]
     keep &= (np.abs(points) < 4 * max(height, width)).all(axis=1)  # cv2 needs int coordinates in range
     bgr = tuple(int(c) for c in color)
+    if marker == "circle" and radius <= 1:  # a 3 x 3 plus per point, set by indexing (many points, e.g. a face)
+        x, y = np.round(points[keep]).astype(np.int64).T
+        for dx, dy in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)):
+            u, v = x + dx, y + dy
+            inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
+            out[v[inside], u[inside]] = bgr
+        return out
     for x, y in np.round(points[keep]).astype(np.int64):
         if marker == "circle":
             cv2.circle(out, (int(x), int(y)), radius, bgr, -1, cv2.LINE_AA)
