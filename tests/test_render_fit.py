@@ -285,3 +285,31 @@ def test_stage_costs_from_fit_extras():
     with pytest.raises(ValueError, match=r"extra/stage_cost: shape \(3,\) found, expected \(2,\)"):
         stage_costs({"stage_names": np.array(["a", "b"]), "stage_initial_cost": np.ones(2),
                      "stage_cost": np.ones(3)})
+
+
+@pytest.mark.slow  # poses the bundled model (compiles its forward pass)
+def test_render_check_skips_the_view_frames_the_fit_found_swapped(rig, tmp_path):
+    """A still of a frame where one view's labels were swapped (its detections far off the body) is not refused:
+    the check leaves out the view-frames the fit marked swapped, and spreads over the fit's frames."""
+    import dataclasses as dc
+
+    from smplx_jax.cli._render import render_fit
+    from smplx_jax.io import load_fit, load_keypoints, save_fit, save_keypoints
+
+    detected = load_keypoints(rig["keypoints"])
+    body = detected.body.copy()
+    body[0, :4, :, :2] += 150.0  # cam01, frames 0-3: far off the body (as mirrored labels are)
+    save_keypoints(dc.replace(detected, body=body), tmp_path / "keypoints.npz")
+    with pytest.raises(ValueError, match=r"reprojects far from the detections .* cam01"):
+        render_fit(rig["fit"], rig["calib"], rig["videos"], png=tmp_path / "a.png", frame=1,
+                   keypoints=tmp_path / "keypoints.npz")
+    fitted = load_fit(rig["fit"])
+    swapped = np.zeros((3, NUM_FRAMES), bool)
+    swapped[0, :4] = True
+    save_fit(tmp_path / "fit.npz", params=fitted["params"], joints=fitted["joints"],
+             reprojection_error_px=fitted["reprojection_error_px"], camera_names=fitted["camera_names"],
+             fps=fitted["fps"], model_name=fitted["model_name"], model_sha256=fitted["model_sha256"],
+             extra={**fitted["extra"], "swapped": swapped})
+    summary = render_fit(tmp_path / "fit.npz", rig["calib"], rig["videos"], png=tmp_path / "b.png", frame=1,
+                         keypoints=tmp_path / "keypoints.npz")
+    assert summary.reprojection_px is not None and max(summary.reprojection_px) < EXACT_PX

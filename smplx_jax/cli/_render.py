@@ -25,6 +25,8 @@ MIN_FRAMES_PER_WORKER = 8
 """Fewer frames than this per process are drawn in this process (starting a process costs about a second)."""
 READ_AHEAD = 4
 """Video frames read ahead of the drawing by a background thread."""
+CHECK_FRAMES = 32
+"""For a still alone, the calibration is checked against the detections on this many frames spread over the fit."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -96,9 +98,11 @@ def _check_options(out, png, report, alpha: float, start, keypoints_start: int, 
         raise ValueError(f"--columns {columns}: expected at least 1")
     if workers is not None and workers < 1:
         raise ValueError(f"--workers {workers}: expected at least 1")
+    from smplx_jax.cli._pipeline import check_out_file
+
     for path, option in ((out, "--out"), (png, "--png"), (report, "--report")):
-        if path is not None and Path(path).is_dir():
-            raise IsADirectoryError(f"{option} {path}: is a directory; expected a file name")
+        if path is not None:
+            check_out_file(path, option)  # a folder, a folder that is a file, missing or not writable
 
 
 def _read_videos(videos: Sequence[Path], first_frame: int, count: int) -> Iterator[list | None]:
@@ -219,19 +223,35 @@ def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | No
 
     first = 0 if out is not None else frame  # fit frames to draw: all for a video, one for a PNG alone
     last = num_frames if out is not None else frame + 1
+    # Frames to pose: those drawn, and for the check against the detections a sample over the whole fit.
+    sample = np.unique(np.linspace(0, num_frames - 1, min(num_frames, CHECK_FRAMES)).round().astype(np.int64))
+    posed = np.arange(first, last) if out is not None or detections is None else np.union1d(sample, [frame])
     body = load_matching_model(model, params, fitted, command="render")
-    window = {name: value if name == "betas" else value[first:last] for name, value in params.items()}
+    window = {name: value if name == "betas" else value[posed] for name, value in params.items()}
     vertices, points, joints, has_map = pose_sequence(body, window)
-    mismatch = float(np.nanmax(np.linalg.norm(joints - fitted["joints"][first:last], axis=-1)))
+    mismatch = float(np.nanmax(np.linalg.norm(joints - fitted["joints"][posed], axis=-1)))
     if mismatch > JOINT_MISMATCH_WARN_M:
         print(f"smplx-jax render: warning: re-posed joints differ from the fit's by up to {1000 * mismatch:.0f} mm; "
               "is --model the model the fit used?", file=sys.stderr)
     fit_view = {name: i for i, name in enumerate(fit_names)}
-    errors = np.asarray(fitted["reprojection_error_px"], np.float64)[:, [fit_view[name] for name in names]]
+    view_columns = [fit_view[name] for name in names]
+    errors = np.asarray(fitted["reprojection_error_px"], np.float64)[:, view_columns]
     medians = None
     if detections is not None and keypoints is not None and has_map:
-        medians = check_reprojection(cameras, points[:, :33], np.nan_to_num(detections[:, first:last, :33]),
-                                     errors, calib=calib, keypoints=keypoints)
+        # Not the view-frames the fit found left/right swapped, nor the frames it interpolated: their detections
+        # are not where the body is.
+        trusted = np.ones((len(names), len(posed)), bool)
+        swapped = fitted["extra"].get("swapped")
+        if swapped is not None and np.shape(swapped) == (len(fit_names), num_frames):
+            trusted &= ~np.asarray(swapped, bool)[view_columns][:, posed]
+        interpolated = fitted["extra"].get("interpolated")
+        if interpolated is not None and np.shape(interpolated) == (num_frames,):
+            trusted &= ~np.asarray(interpolated, bool)[posed][None]
+        body_detections = np.nan_to_num(detections[:, posed, :33])
+        body_detections[..., 2] *= trusted[..., None]
+        medians = check_reprojection(cameras, points[:, :33], body_detections, errors[posed], calib=calib,
+                                     keypoints=keypoints)
+    drawn_rows = np.searchsorted(posed, np.arange(first, last))  # row of each drawn frame in the posed arrays
     if not has_map:
         points = points[:, :76]  # no MediaPipe table: reproject the 55 joints and 21 vertex joints instead
 
@@ -256,8 +276,9 @@ def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | No
                       f"{offset} of {count} fit frames rendered", file=sys.stderr)
                 return
             index = first + offset
-            yield OverlayFrame(number=start + index, images=tuple(images), vertices=vertices[offset],
-                               points=points[offset], errors=errors[index],
+            row = drawn_rows[offset]
+            yield OverlayFrame(number=start + index, images=tuple(images), vertices=vertices[row],
+                               points=points[row], errors=errors[index],
                                detections=None if detections is None else np.nan_to_num(detections[:, index]))
 
     def write_png(path: Path, picture) -> None:
