@@ -19,8 +19,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from smplx_jax.cli._pipeline import check_out_file
     from smplx_jax.io import load_cameras, save_cameras
+    from smplx_jax.io._calib_easymocap import INTRINSICS_NAME, easymocap_folder
+    from smplx_jax.io._calibration import calibration_format
 
+    if (args.format or calibration_format(args.out)) == "easymocap":  # two files in the folder OUT (or OUT's)
+        check_out_file(easymocap_folder(args.out) / INTRINSICS_NAME, "OUT")
+    else:
+        check_out_file(args.out, "OUT")
     cameras = load_cameras(args.source)
     save_cameras(cameras, args.out, format=args.format)
     print(f"wrote {args.out} ({cameras.num_cameras} cameras: {', '.join(cameras.names)})")

@@ -373,15 +373,16 @@ def run_real(args: argparse.Namespace) -> int:
     print(f"real sequence {args.real}: {len(videos)} views ({', '.join(names)}), calibration {calibration.name} "
           f"paired {how}; held-out view {held}")
     check_out_dir(args.out)
+    model = smplx_jax.load_model(args.model)  # a bad --model or --landmarks-from fails before the detection
+    offsets = load_landmark_offsets(args.landmarks_from, model)
     keypoints = detect_cached(videos, args.out, frames=frames, quiet=args.quiet, command="demo")
     cameras = fit_cameras(cameras, keypoints, by_order=False, command="demo")
-    model = smplx_jax.load_model(args.model)
     cameras = as_dtype(cameras, model.dtype)
     used = [name for name in names if name != held]
     fit_keypoints = keypoints.select_cameras(used)
     fitted = fit_and_write(model, cameras.select(used), fit_keypoints, config, args.out,
                            frame_start=frames[0] or 0, glb=args.glb, quiet=args.quiet,
-                           landmark_offsets=load_landmark_offsets(args.landmarks_from, model))
+                           landmark_offsets=offsets)
     result, seconds, written = fitted.result, fitted.seconds, list(fitted.written)
     points = result.landmarks  # the fitted landmarks, with the learnt offsets: what the fit predicts a view sees
     held_camera = cameras.select([held])

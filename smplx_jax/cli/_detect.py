@@ -37,12 +37,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from smplx_jax.cli._pipeline import check_out_file
     from smplx_jax.detect import DetectSettings, detect_videos, parse_frame_range, parse_rotations
 
     frames = parse_frame_range(args.frames)
     rotations = parse_rotations(args.rotate, len(args.videos))
     if args.preview is not None and not args.preview.lower().endswith(".png"):
         raise ValueError(f"--preview {args.preview!r}: expected a .png file name")
+    check_out_file(Path(args.out), "--out")
+    partial = Path(args.out).with_name(Path(args.out).name + ".partial")  # the resume folder (detect._resume)
+    if partial.exists() and not partial.is_dir():
+        raise ValueError(f"--out {args.out}: {partial} is a file; expected the resume folder there (remove the file)")
+    if args.preview is not None:
+        check_out_file(Path(args.preview), "--preview")
     if args.preview_frame is not None and (args.preview_frame < (frames[0] or 0)
                                            or (frames[1] is not None and args.preview_frame >= frames[1])):
         raise ValueError(f"--preview-frame {args.preview_frame}: expected a frame inside --frames {args.frames}")

@@ -37,12 +37,10 @@ def _load_arrays(path: Path, role: str) -> dict:
 
 
 def check_json_path(path: Path) -> None:
-    """Before any work: `--json` must name a file in an existing folder."""
-    if path.is_dir():
-        raise IsADirectoryError(f"--json {path}: is a directory; expected a file name")
-    if not path.parent.is_dir():
-        what = "is a file" if path.parent.exists() else "does not exist"
-        raise FileNotFoundError(f"--json {path}: folder {path.parent} {what}; expected an existing folder")
+    """Before any work: `--json` must name a file in an existing, writable folder."""
+    from smplx_jax.cli._pipeline import check_out_file
+
+    check_out_file(path, "--json")
 
 
 def _fit_vertices(args: argparse.Namespace, fit: dict, gt: dict):

@@ -30,6 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from smplx_jax.cli._pipeline import check_out_file
     from smplx_jax.io import (load_fit, load_fit_model, save_fit_bvh, save_fit_glb, save_fit_joints_trc,
                               save_fit_landmarks_trc)
 
@@ -38,6 +39,12 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"nothing to export: give at least one of {', '.join(outputs)}")
     if args.units == "cm" and (args.trc or args.trc_landmarks):
         raise ValueError("--units cm: TRC files are in m or mm (OpenSim reads both); pick one of those")
+    chosen = {option: path for option, path in outputs.items() if path is not None}
+    for option, path in chosen.items():
+        check_out_file(path, option)
+        same = [other for other, path_other in chosen.items() if other != option and path_other == path]
+        if same:
+            raise ValueError(f"{option} {path}: also given to {same[0]}; expected a file of its own for each export")
     fit = load_fit(args.fit)
     written = []
     if args.trc:

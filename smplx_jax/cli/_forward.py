@@ -16,6 +16,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from smplx_jax.cli._pipeline import check_out_file
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".obj", ".ply"):
+        raise ValueError(f"--out {out}: expected a .obj or .ply file name")
+    check_out_file(out, "--out")
+
     import jax
     import numpy as np
     import trimesh
@@ -23,9 +30,6 @@ def run(args: argparse.Namespace) -> int:
     import smplx_jax
     from smplx_jax.io import atomic_write
 
-    out = Path(args.out)
-    if out.suffix.lower() not in (".obj", ".ply"):
-        raise ValueError(f"--out {out}: expected a .obj or .ply file name")
     model = smplx_jax.load_model(args.model)
     rng = np.random.default_rng(args.seed)
     zeros = smplx_jax.BodyParams.zeros(model)

@@ -1,6 +1,6 @@
 """The one load -> fit -> write pipeline that `fit`, `run` and both demos share.
 
-`check_out_dir` before anything slow, `load_inputs` (calibration + keypoints, paired, frames and cameras selected),
+`check_out_dir` / `check_out_file` before anything slow, `load_inputs` (calibration + keypoints, paired, frames and cameras selected),
 `fit_and_write` (the fit with a progress line, then every output written atomically), `summary` for the terminal.
 The commands parse their options and call these; none of them repeats a step.
 """
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,8 +35,6 @@ def check_out_dir(out: Path, *, option: str = "--out") -> None:
     Raises ValueError naming the option when ``out`` (or a folder above it) is a file, or when it cannot be
     created or written to.
     """
-    from smplx_jax.io._atomic import TEMP_PREFIX
-
     for parent in (out, *out.parents):
         if parent.exists():
             if not parent.is_dir():
@@ -46,13 +43,46 @@ def check_out_dir(out: Path, *, option: str = "--out") -> None:
             break
     try:
         out.mkdir(parents=True, exist_ok=True)
-        # named like atomic_write's temporary files, so a run killed right here leaves nothing the next one keeps
-        descriptor, probe = tempfile.mkstemp(dir=out, prefix=f"{TEMP_PREFIX}{os.getpid()}.", suffix=".write-check")
-        os.close(descriptor)
-        os.unlink(probe)
+        _probe_write(out)
     except OSError as error:
         raise ValueError(f"{option} {out}: cannot write there ({error.strerror or error}); expected a writable "
                          "folder") from None
+
+
+def check_out_file(path: Path, option: str) -> None:
+    """Check, before any slow work, that the file ``path`` can be written (`atomic_write` writes it later); creates
+    nothing.
+
+    Raises IsADirectoryError when ``path`` is a folder, ValueError when its folder (or one above it) is a file or
+    cannot be written in, FileNotFoundError when its folder does not exist; each names the option and the path.
+    """
+    path = Path(path)
+    folder = path.parent
+    if path.is_dir():
+        raise IsADirectoryError(f"{option} {path}: is a directory; expected a file name")
+    above = next(above for above in (folder, *folder.parents) if above.exists() or above == above.parent)
+    if not above.is_dir():
+        where = "is a file" if above == folder else f"lies under {above}, which is a file"
+        raise ValueError(f"{option} {path}: folder {folder} {where}; expected a file in an existing folder")
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{option} {path}: folder {folder} does not exist; create it first")
+    try:
+        _probe_write(folder)
+    except OSError as error:
+        raise ValueError(f"{option} {path}: cannot write in folder {folder} ({error.strerror or error}); expected a "
+                         "writable folder") from None
+
+
+def _probe_write(folder: Path) -> None:
+    """Create and delete an empty file in ``folder`` (OSError when that is refused). It is named like
+    `atomic_write`'s temporary files, so a run killed right here leaves nothing that the next write keeps."""
+    import secrets
+
+    from smplx_jax.io._atomic import TEMP_PREFIX
+
+    probe = folder / f"{TEMP_PREFIX}{os.getpid()}.{secrets.token_hex(4)}.write-check"
+    os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+    os.unlink(probe)
 
 
 def select_cameras(cameras, keypoints, text: str | None, *, source: Path):

@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     from smplx_jax.cli._fit import fit_config
     from smplx_jax.cli._pipeline import (check_out_dir, fit_and_write, fit_cameras, load_landmark_offsets,
                                          quality_exit_code, report)
-    from smplx_jax.detect import parse_frame_range
+    from smplx_jax.detect import parse_frame_range, probe_video
     from smplx_jax.io import load_cameras
 
     config = fit_config(args)
@@ -93,15 +93,18 @@ def run(args: argparse.Namespace) -> int:
     frames = parse_frame_range(args.frames)
     cameras = load_cameras(args.calib)
     _check_pairing(cameras, names, args.by_order)
+    for video in args.videos:
+        probe_video(video)  # one that OpenCV cannot open is refused before --out is made
     check_out_dir(args.out)
+    model = smplx_jax.load_model(args.model)  # a bad --model or --landmarks-from fails before the detection
+    offsets = load_landmark_offsets(args.landmarks_from, model)
 
     keypoints = detect_cached(list(args.videos), args.out, frames=frames, quiet=args.quiet, command="run",
                               workers=args.workers)
     cameras = fit_cameras(cameras, keypoints, by_order=args.by_order, command="run")
-    model = smplx_jax.load_model(args.model)
     start = frames[0] or 0
     fitted = fit_and_write(model, cameras, keypoints, config, args.out, frame_start=start, glb=args.glb,
-                           quiet=args.quiet, landmark_offsets=load_landmark_offsets(args.landmarks_from, model))
+                           quiet=args.quiet, landmark_offsets=offsets)
     report(fitted, config, before=(args.out / "keypoints.npz",))
     if args.no_video:
         return quality_exit_code(fitted, accept_poor=args.accept_poor, command="run")
