@@ -12,7 +12,8 @@ checked out in a temporary git worktree). The figure is the rate the command its
 (reading, drawing, encoding; model loading and compilation excluded); the whole command's wall time is given too.
 Variants: REV at its defaults (2x2 grid of 960-px views, one process, mp4v), this checkout at its defaults (the grid
 nearest 16:9: one row of 480-px views; threads, H.264), this checkout with the old layout (`--columns 2`), and with
-one drawing thread (`--workers 1`). Prints the CPU model and the load average; writes results/render_speed.json.
+one drawing thread (`--workers 1`). Prints the CPU model and the load average; writes results/render_speed.json
+(results/render_speed_real.json with `--real`).
 """
 
 from __future__ import annotations
@@ -138,7 +139,7 @@ def main() -> int:
                                       ("x before", "speedup", ".1f"), ("command wall s", "wall_s", ".1f"),
                                       ("video", "size", "s"), ("codec", "codec", "s")]))
     path = _common.write_json({"machine": info, "case": case, "compare": commit, "rows": rows},
-                              _common.RESULTS / "render_speed.json")
+                              _common.RESULTS / ("render_speed_real.json" if args.real else "render_speed.json"))
     print(f"wrote {path}")
     return 0
 
