@@ -177,3 +177,42 @@ def test_view_page_shows_the_body_in_headless_chromium(rig, scene, tmp_path):
     scene_area[PAGE_TOP:height - PAGE_BOTTOM, : width - PANEL_WIDTH] = True
     stray = body & scene_area & ~margin
     assert stray.sum() < 0.02 * body[inside].sum(), f"the body's colour shows at {stray.sum()} pixels far from it"
+
+
+@pytest.mark.slow  # poses the bundled model
+def test_view_scene_reads_the_videos_into_the_frusta(rig, tmp_path):
+    from smplx_jax.cli._view import load_view_scene
+    from smplx_jax.viz import VideoWriter
+
+    def write(path, fps, shade):
+        with VideoWriter(path, fps) as writer:
+            for frame in range(NUM_FRAMES):
+                writer.write(np.full((480, 270, 3), shade + 40 * frame, np.uint8))
+        return path
+
+    names = rig["cameras"].names
+    videos = [write(tmp_path / f"{name}.mp4", 30.0, 20 * i) for i, name in enumerate(names)]
+    scene = load_view_scene(rig["fit"], videos=videos[::-1])  # any order: paired by name
+    assert scene.read_image is not None
+    second = scene.read_image(1, 2)  # camera cam02, fit frame 2
+    assert second.shape == (480, 270, 3) and abs(int(second[100, 100, 0]) - (20 + 80)) <= 6
+    first = scene.read_image(0, 0)  # a seek back
+    assert abs(int(first[100, 100, 0]) - 0) <= 6
+    slow = [write(tmp_path / f"slow_{name}.mp4", 24.0, 0) for name in names]
+    with pytest.raises(ValueError, match="cannot pair 3 videos"):
+        load_view_scene(rig["fit"], videos=slow)
+    renamed = [tmp_path / f"{name}.mp4" for name in names]
+    for source, target in zip(slow, renamed):
+        target.write_bytes(source.read_bytes())
+    with pytest.raises(ValueError, match=r"cam01.mp4: 24 frames/s, but the fit .* is at 30 frames/s"):
+        load_view_scene(rig["fit"], videos=renamed)
+    with pytest.raises(ValueError, match="--videos are shown inside the camera frusta: pass --calib too"):
+        load_view_scene(_fit_alone(rig, tmp_path), videos=renamed)
+
+
+def _fit_alone(rig, tmp_path):
+    """The rig's fit.npz in a folder with no calibration beside it."""
+    folder = tmp_path / "alone"
+    folder.mkdir()
+    (folder / "fit.npz").write_bytes(rig["fit"].read_bytes())
+    return folder / "fit.npz"
