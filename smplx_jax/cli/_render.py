@@ -238,12 +238,13 @@ def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | No
     errors = np.asarray(fitted["reprojection_error_px"], np.float64)[:, view_columns]
     medians = None
     if detections is not None and keypoints is not None and has_map:
-        # Not the view-frames the fit found left/right swapped, nor the frames it interpolated: their detections
-        # are not where the body is.
+        # Not the view-frames the fit found left/right swapped or following someone else, nor the frames it
+        # interpolated: their detections are not where the body is.
         trusted = np.ones((len(names), len(posed)), bool)
-        swapped = fitted["extra"].get("swapped")
-        if swapped is not None and np.shape(swapped) == (len(fit_names), num_frames):
-            trusted &= ~np.asarray(swapped, bool)[view_columns][:, posed]
+        for key in ("swapped", "rejected"):
+            marked = fitted["extra"].get(key)
+            if marked is not None and np.shape(marked) == (len(fit_names), num_frames):
+                trusted &= ~np.asarray(marked, bool)[view_columns][:, posed]
         interpolated = fitted["extra"].get("interpolated")
         if interpolated is not None and np.shape(interpolated) == (num_frames,):
             trusted &= ~np.asarray(interpolated, bool)[posed][None]
