@@ -23,6 +23,7 @@ ALLOWED = {
     "detect": {"io", "landmarks", "_progress"},
     "evaluation": {"model", "cameras", "landmarks", "io"},
     "viz": {"model", "cameras", "landmarks"},
+    "batch": {"io", "fitting", "_progress"},
     "cli": ANYTHING,
 }
 """Floor -> the other parts of smplx_jax its modules may import (ANYTHING: no restriction)."""

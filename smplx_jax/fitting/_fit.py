@@ -156,7 +156,8 @@ def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.nda
         y, _ = solve_sequence(sampled, problem.start(stage, base, betas, sample), solve_settings(config, stage, 1))
         betas = np.asarray(y.shared)
         stage = stage.with_fixed_shape()
-    results, stats = [], []
+    results: list[tuple[int, int, np.ndarray]] = []
+    stats: list[SolveStats] = []
     whole = problem.sequence_problem(stage, base, betas)  # data and constants built once, sliced per window
     spread = window_devices(devices)[:len(spans)]
     if len(spread) > 1:  # independent windows (the shape is fixed when there are several), k at a time

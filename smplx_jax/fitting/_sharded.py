@@ -9,6 +9,9 @@ is the single-device fit's, window by window; the shared constants (model, camer
 
 from __future__ import annotations
 
+import functools
+import logging
+import os
 from collections.abc import Sequence
 
 import equinox as eqx
@@ -22,19 +25,52 @@ from smplx_jax.solvers import SequenceProblem, SequenceVariables, SolveSettings,
 
 WINDOW_AXIS = "windows"
 """Name of the mesh axis the stacked windows are sharded over."""
+CPU_POOL_ENV = ("PJRT_NPROC", "NPROC")
+"""Environment variables that size XLA's CPU intra-op thread pool (read by its CPU client at start-up)."""
+
+logger = logging.getLogger(__name__)
+
+
+def cpu_pool_threads() -> int:
+    """Threads of XLA's CPU intra-op pool in this process: ``PJRT_NPROC`` or ``NPROC`` where set (XLA's CPU client
+    reads them when it starts), else the cores this process may use."""
+    for name in CPU_POOL_ENV:
+        value = os.environ.get(name, "").strip()
+        if value.isdigit():
+            return int(value)
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
 
 
 def window_devices(devices: Sequence[jax.Device] | None = None) -> tuple[jax.Device, ...]:
     """The devices windows are spread over: ``devices`` as given, else every local device of JAX's default backend
     (``jax.local_devices()``; one device on a plain CPU, k on a node with k GPUs, or with
-    ``XLA_FLAGS=--xla_force_host_platform_device_count=k`` on the host)."""
+    ``XLA_FLAGS=--xla_force_host_platform_device_count=k`` on the host).
+
+    CPU devices share XLA's intra-op thread pool, and a batched LAPACK call (the solver's Cholesky) blocks a pool
+    thread while its pieces wait for another: k CPU devices solving at once deadlock unless the pool has more than k
+    threads. So at most ``cpu_pool_threads() - 1`` CPU devices are used (a warning is logged when that is fewer than
+    asked for; ``PJRT_NPROC=k+1`` set before JAX starts lifts the limit).
+    """
     chosen = tuple(jax.local_devices() if devices is None else devices)
     if not chosen:
         raise ValueError("devices: an empty list; expected at least one JAX device (or None for all local devices)")
-    platforms = {device.platform for device in chosen}
-    if len(platforms) > 1:
-        raise ValueError(f"devices: {list(chosen)} mix platforms {sorted(platforms)}; expected devices of one kind")
+    if chosen[0].platform == "cpu" and len(chosen) > 1:
+        threads = cpu_pool_threads()
+        usable = max(1, threads - 1)
+        if usable < len(chosen):
+            _warn_cpu_pool(len(chosen), threads, usable)
+            chosen = chosen[:usable]
     return chosen
+
+
+@functools.cache
+def _warn_cpu_pool(asked: int, threads: int, usable: int) -> None:
+    logger.warning("smplx_jax.fit: %d CPU devices, but XLA's CPU thread pool has %d threads: windows are spread over "
+                   "%d device(s) only (k CPU devices need more than k pool threads; set PJRT_NPROC=%d before JAX "
+                   "starts to use all %d)", asked, threads, usable, asked + 1, asked)
 
 
 def window_mesh(devices: Sequence[jax.Device]) -> Mesh:
