@@ -26,7 +26,8 @@ HELD_OUT_PX = 3.0
 NUM_CAMERAS, NUM_FRAMES = 4, 10
 FIT_VIEWS = ["cam01", "cam02", "cam03"]
 HELD_OUT = "cam04"
-CONFIG = smplx_jax.FitConfig(fit_hands=False, fit_face=False)
+CONFIG = smplx_jax.FitConfig(fit_hands=False, fit_face=False, landmark_offset_prior_weight=100.0)
+"""A tenth of the default prior weight: ten frames carry a tenth of the evidence of the 100 it was chosen on."""
 
 
 @pytest.fixture(scope="module")

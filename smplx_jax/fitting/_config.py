@@ -100,10 +100,12 @@ class FitConfig:
     in the joint stage (through the same Schur complement), with a Gaussian prior toward the model map."""
     landmark_offset_sigma_m: float = 0.03
     """sigma of that prior, metres per component: offsets beyond a few centimetres need strong evidence."""
-    landmark_offset_prior_weight: float = 100.0
+    landmark_offset_prior_weight: float = 1000.0
     """Weight of the prior's (offset / sigma)^2 over the whole sequence, in the units of the reprojection cost of one
-    frame (the data's evidence grows with the frames, the prior does not). Chosen on the shared real sequence's
-    held-out views (fit 3, score the 4th): 1 and 10 gave 15.8 px, 100 and 1000 15.6 px, 10000 16.6 px, none 16.9 px."""
+    frame (the data's evidence grows with the frames, the prior does not). Offsets can also absorb what the pose
+    prior holds back, which biases the joints: on the synthetic reference case (4 views, 100 frames, offsets truly 0)
+    MPJPE is 3.3 mm without offsets, 8.9 mm at weight 100, 4.8 mm at 1000, 3.5 mm at 10000; on the shared real
+    sequence's held-out views 100 and 1000 gave 15.6 px, 10000 16.6 px, no offsets 16.9 px (benchmarks/heldout.py)."""
 
     def __post_init__(self):
         if len(self.body_keypoint_weights) != 33:
