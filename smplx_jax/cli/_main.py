@@ -7,7 +7,7 @@ import importlib
 import sys
 from types import ModuleType
 
-COMMANDS = ("demo", "detect", "fit", "run", "eval", "render", "view", "forward", "export", "convert")
+COMMANDS = ("demo", "detect", "fit", "run", "batch", "eval", "render", "view", "forward", "export", "convert")
 
 
 def _build_parser(available: dict[str, ModuleType]) -> argparse.ArgumentParser:

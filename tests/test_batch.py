@@ -1,0 +1,289 @@
+"""`smplx-jax batch` and the batch engine (``smplx_jax.batch``): sessions, manifest, Ray and the local process pool.
+
+One local Ray instance serves the module (start-up costs seconds; its two workers keep their compiled fit between
+the batch runs). The CLI test fits six tiny synthetic keypoint sessions (2 views x 8 frames, body only: one compiled
+shape), one of them broken (its calibration names other cameras): 5 done, 1 failed with its error line, a rerun does
+nothing, ``--retry-failed`` runs the one again. The engine tests use cheap job functions (``batch_jobs.py``) that
+kill their worker mid-session, on Ray and on the local pool.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import batch_jobs
+from smplx_jax.batch import (DONE, FAILED, Record, Resources, Session, choose_engine, find_sessions,
+                             partial_folders, plan_batch, read_manifest, run_batch, session_inputs, write_manifest)
+from smplx_jax.batch import _engine
+from test_cli_fit import run_cli
+
+ray = pytest.importorskip("ray")  # in the test extra; the local-pool tests below run without it too
+
+TESTS = Path(__file__).resolve().parent
+NUM_SESSIONS, NUM_CAMERAS, NUM_FRAMES = 6, 2, 8
+BROKEN = "lab/s03"
+FIT_ARGS = ("--no-hands", "--no-face", "--quiet", "--accept-poor")
+
+
+@pytest.fixture(scope="module")
+def ray_instance():
+    """A local Ray instance with two workers for the whole module; tests/ on the workers' path (batch_jobs)."""
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=_engine.OBJECT_STORE_BYTES,
+             runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])
+                                       .rstrip(os.pathsep)}})
+    yield
+    ray.shutdown()
+
+
+def _write_session(folder: Path, model, seed: int, *, rename_cameras: bool = False) -> None:
+    from smplx_jax import Cameras
+    from smplx_jax.evaluation import synthetic_sequence
+    from smplx_jax.io import save_cameras, save_keypoints
+
+    sequence = synthetic_sequence(model, num_cameras=NUM_CAMERAS, num_frames=NUM_FRAMES, swap_view=None, seed=seed)
+    cameras = sequence.cameras
+    if rename_cameras:
+        cameras = Cameras(tuple(f"other{c}" for c in range(NUM_CAMERAS)), cameras.image_size, cameras.K,
+                          cameras.dist, cameras.R, cameras.t)
+    (folder / "calibration").mkdir(parents=True)
+    save_cameras(cameras, folder / "calibration" / "calibration.json")
+    save_keypoints(sequence.keypoints, folder / "keypoints.npz")
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    """Six keypoint sessions under lab/ (one broken), plus a folder that is no session."""
+    import smplx_jax
+
+    model = smplx_jax.load_model()
+    base = tmp_path_factory.mktemp("sessions")
+    for index in range(NUM_SESSIONS):
+        name = f"lab/s{index:02d}"
+        _write_session(base / name, model, seed=index, rename_cameras=name == BROKEN)
+    (base / "notes").mkdir()
+    (base / "notes" / "readme.txt").write_text("not a session")
+    return base
+
+
+@pytest.fixture(scope="module")
+def batch(ray_instance, root, tmp_path_factory):
+    """The first batch run, then a rerun, then the broken session repaired and --retry-failed."""
+    out = tmp_path_factory.mktemp("batch_out")
+    cache = tmp_path_factory.mktemp("jax_cache")
+    args = ["batch", str(root), "--out", str(out), "--cache-dir", str(cache), *FIT_ARGS]
+    first = run_cli(args)
+    after_first = read_manifest(out)
+    mtimes = {name: (out / name / "fit.npz").stat().st_mtime_ns for name in after_first if (out / name).is_dir()}
+    broken_folder = (out / BROKEN).exists()
+    again = run_cli(args)
+    after_again = read_manifest(out)
+    import smplx_jax
+
+    broken = root / BROKEN
+    for path in (broken / "calibration").iterdir():
+        path.unlink()
+    (broken / "calibration").rmdir()
+    (broken / "keypoints.npz").unlink()
+    _write_session(broken, smplx_jax.load_model(), seed=3)
+    retried = run_cli([*args, "--retry-failed"])
+    return {"out": out, "cache": cache, "first": first, "after_first": after_first, "mtimes": mtimes,
+            "broken_folder": broken_folder, "again": again, "after_again": after_again, "retried": retried, "after_retry": read_manifest(out)}
+
+
+def test_batch_fits_every_session_and_records_the_broken_one(batch):
+    code, out, err = batch["first"]
+    records = batch["after_first"]
+    assert code == 1, err  # a session failed
+    assert sorted(records) == [f"lab/s{i:02d}" for i in range(NUM_SESSIONS)]
+    done = [name for name, record in records.items() if record.status == DONE]
+    assert len(done) == NUM_SESSIONS - 1 and BROKEN not in done
+    for name in done:
+        folder = batch["out"] / name
+        assert {"fit.npz", "amass.npz", "calibration.json"} <= {p.name for p in folder.iterdir()}
+        assert records[name].quality in ("good", "poor", "unusable")
+        seconds = records[name].seconds
+        assert seconds["fit_s"] > 0 and seconds["total_s"] >= seconds["fit_s"] + seconds["write_s"]
+        with np.load(folder / "fit.npz") as fit:
+            assert fit["joints"].shape == (NUM_FRAMES, 127, 3) and np.isfinite(fit["joints"]).all()
+    broken = records[BROKEN]
+    assert broken.status == FAILED and broken.quality is None
+    assert broken.error.startswith("ValueError: ") and "other0" in broken.error, broken.error
+    assert "\n" not in broken.error
+    assert not batch["broken_folder"], "a failed session leaves nothing under OUT/<session>"
+    assert f"{BROKEN}: failed: ValueError" in out
+    assert "1 sessions failed" in err and "--retry-failed" in err
+
+
+def test_manifest_is_one_json_line_per_session(batch):
+    lines = (batch["out"] / "manifest.jsonl").read_text().splitlines()
+    assert len(lines) == NUM_SESSIONS
+    parsed = [json.loads(line) for line in lines]
+    assert [p["session"] for p in parsed] == sorted(p["session"] for p in parsed)
+    assert {"session", "status", "attempts", "started", "finished", "seconds", "quality", "error", "worker"} == \
+        set(parsed[0])
+    assert not [p for p in (batch["out"]).rglob("*") if p.name.startswith(".smplx-jax-tmp.")], \
+        "no temporary file or folder is left behind"
+
+
+def test_rerun_does_nothing(batch):
+    code, out, err = batch["again"]
+    assert code == 1  # the failed session is still failed
+    assert "0 to run" in out and "5 done already" in out and "1 failed before" in out
+    assert batch["after_again"] == batch["after_first"]
+    for name, mtime in batch["mtimes"].items():
+        assert (batch["out"] / name / "fit.npz").stat().st_mtime_ns == mtime, f"{name} was written again"
+
+
+def test_retry_failed_runs_the_failed_session_only(batch):
+    code, out, err = batch["retried"]
+    assert code == 0, err
+    assert "1 to run" in out and "5 done already" in out
+    records = batch["after_retry"]
+    assert records[BROKEN].status == DONE and records[BROKEN].error is None
+    assert (batch["out"] / BROKEN / "fit.npz").is_file()
+    for name in records:
+        if name != BROKEN:
+            assert records[name] == batch["after_first"][name]
+
+
+def test_workers_share_the_compilation_cache_folder(batch):
+    assert any(batch["cache"].iterdir()), "the workers wrote their compiled programs into --cache-dir"
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Worker deaths, on Ray and on the local pool
+
+
+def _crash_sessions(tmp_path: Path) -> list[Session]:
+    return [Session(name, tmp_path) for name in ("crash-once", "crash-always", "bad-input", "plain")]
+
+
+def _check_crash_outcome(out: Path, records: dict[str, Record]) -> None:
+    once, always, bad, plain = (records[name] for name in ("crash-once", "crash-always", "bad-input", "plain"))
+    assert once.status == DONE and once.attempts == 2
+    assert {p.name for p in (out / "crash-once").iterdir()} == {"later-attempt.txt", "result.txt"}, \
+        "the killed attempt's files are gone"
+    assert always.status == FAILED and always.attempts == 2 and "worker died" in always.error
+    assert not (out / "crash-always").exists() and not partial_folders(out, "crash-always")
+    assert bad.status == FAILED and bad.attempts == 1 and bad.error == f"ValueError: {batch_jobs.BAD_INPUT}"
+    assert plain.status == DONE and (out / "plain" / "result.txt").read_text() == "plain"
+    assert read_manifest(out) == records
+
+
+def test_a_worker_that_dies_is_retried_once_on_ray(ray_instance, tmp_path):
+    out, markers = tmp_path / "out", tmp_path / "markers"
+    out.mkdir(), markers.mkdir()
+    job = functools.partial(batch_jobs.crash_job, markers=markers)
+    records = run_batch(_crash_sessions(tmp_path), job, out, engine="ray", quiet=True)
+    _check_crash_outcome(out, records)
+
+
+def test_a_worker_that_dies_is_retried_once_in_the_local_pool(tmp_path):
+    out, markers = tmp_path / "out", tmp_path / "markers"
+    out.mkdir(), markers.mkdir()
+    job = functools.partial(batch_jobs.crash_job, markers=markers)
+    seen: list[str] = []
+    records = run_batch(_crash_sessions(tmp_path), job, out, engine="local", workers=1, quiet=True,
+                        on_record=lambda record: seen.append(record.session))
+    _check_crash_outcome(out, records)
+    assert sorted(seen) == sorted(records)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Sessions, plans, manifests and options
+
+
+def test_sessions_are_found_at_any_depth(tmp_path):
+    for name in ("a", "deep/er/b"):
+        (tmp_path / name / "calibration").mkdir(parents=True)
+    (tmp_path / "a" / "calibration" / "calib.toml").write_text("")
+    (tmp_path / "a" / "keypoints.npz").write_bytes(b"")
+    (tmp_path / "empty").mkdir()
+    sessions = find_sessions(tmp_path)
+    assert [s.name for s in sessions] == ["a", "deep/er/b"]
+    inputs = session_inputs(sessions[0])
+    assert inputs.calibration.name == "calib.toml" and inputs.keypoints.name == "keypoints.npz"
+    with pytest.raises(FileNotFoundError, match=r"no calibration .*\.toml"):
+        session_inputs(sessions[1])
+    (tmp_path / "deep/er/b/calibration.json").write_text("{}")
+    (tmp_path / "deep/er/b/videos").mkdir()
+    (tmp_path / "deep/er/b/videos/cam0.mp4").write_bytes(b"")
+    with pytest.raises(ValueError, match=r"1 videos in .*videos and no keypoints.npz; expected"):
+        session_inputs(Session("deep/er/b", tmp_path / "deep/er/b"))
+    (tmp_path / "deep/er/b/videos/cam1.mp4").write_bytes(b"")
+    videos = session_inputs(Session("deep/er/b", tmp_path / "deep/er/b")).videos
+    assert [v.name for v in videos] == ["cam0.mp4", "cam1.mp4"]
+
+
+def test_a_root_without_sessions_is_an_error(tmp_path):
+    with pytest.raises(FileNotFoundError, match="batch root .*: folder not found"):
+        find_sessions(tmp_path / "missing")
+    (tmp_path / "x").mkdir()
+    with pytest.raises(ValueError, match="no session found; expected folders with calibration/"):
+        find_sessions(tmp_path)
+
+
+def test_plan_skips_done_and_failed_sessions(tmp_path):
+    sessions = [Session(name, tmp_path) for name in ("a/1", "a/2", "b/1", "b/2")]
+    records = {"a/1": Record("a/1", DONE), "a/2": Record("a/2", FAILED), "b/1": Record("b/1", DONE)}
+    (tmp_path / "a" / "1").mkdir(parents=True)  # b/1 is done but its folder is gone: it runs again
+    plan = plan_batch(sessions, records, tmp_path)
+    assert [s.name for s in plan.run] == ["b/1", "b/2"]
+    assert [s.name for s in plan.done] == ["a/1"] and [s.name for s in plan.failed] == ["a/2"]
+    plan = plan_batch(sessions, records, tmp_path, retry_failed=True, only=["a/*"])
+    assert [s.name for s in plan.run] == ["a/2"] and [s.name for s in plan.excluded] == ["b/1", "b/2"]
+    with pytest.raises(ValueError, match=r"--only 'c\*': matches no session"):
+        plan_batch(sessions, records, tmp_path, only=["c*"])
+
+
+def test_manifest_round_trip_and_bad_lines(tmp_path):
+    records = {"s": Record("s", DONE, attempts=2, seconds={"fit_s": 1.5}, quality="good", worker="h:1"),
+               "t": Record("t", FAILED, error="ValueError: x")}
+    path = write_manifest(tmp_path, records)
+    assert read_manifest(tmp_path) == records
+    path.write_text(path.read_text() + "not json\n")
+    with pytest.raises(ValueError, match=r"manifest.jsonl:3: not JSON"):
+        read_manifest(tmp_path)
+    path.write_text(json.dumps({"session": "s", "status": "running"}) + "\n")
+    with pytest.raises(ValueError, match=r"manifest.jsonl:1: field 'status' is 'running'; expected one of"):
+        read_manifest(tmp_path)
+    path.write_text(json.dumps({"status": "done"}) + "\n")
+    with pytest.raises(ValueError, match=r"manifest.jsonl:1: field 'session' is None"):
+        read_manifest(tmp_path)
+    path.write_text("[1]\n")
+    with pytest.raises(ValueError, match=r"manifest.jsonl:1: a JSON list"):
+        read_manifest(tmp_path)
+
+
+def test_engine_and_resource_options_are_checked(monkeypatch):
+    with pytest.raises(ValueError, match="--engine 'spark': expected one of"):
+        choose_engine("spark", None)
+    with pytest.raises(ValueError, match="--address ray://h:1: a cluster needs the Ray engine"):
+        choose_engine("local", "ray://h:1")
+    with pytest.raises(ValueError, match="--cpus-per-session 0: expected"):
+        Resources(cpus=0)
+    with pytest.raises(ValueError, match="--gpus-per-session -1: expected"):
+        Resources(gpus=-1)
+    with pytest.raises(ValueError, match="--workers 0: expected at least 1"):
+        run_batch([], batch_jobs.crash_job, Path("."), engine="local", workers=0)
+    monkeypatch.setattr(_engine, "ray_available", lambda: False)
+    assert choose_engine("auto", None) == "local", "without Ray the default is the local pool"
+    with pytest.raises(ValueError, match="Ray is not installed; pip install 'smplx-jax\\[cluster\\]'"):
+        choose_engine("ray", None)
+
+
+def test_cli_errors_are_one_line(tmp_path, root):
+    code, _, err = run_cli(["batch", str(tmp_path / "none"), "--out", str(tmp_path / "o")])
+    assert code == 2 and "smplx-jax batch: error: batch root" in err and "folder not found" in err
+    code, _, err = run_cli(["batch", str(root), "--out", str(tmp_path / "o"), "--only", "zzz*"])
+    assert code == 2 and "--only 'zzz*': matches no session" in err
+    code, _, err = run_cli(["batch", str(root), "--out", str(tmp_path / "o"), "--workers", "0"])
+    assert code == 2 and "--workers 0: expected at least 1" in err
+    assert "Traceback" not in err
+
