@@ -233,10 +233,11 @@ def offset_plan(model: SMPLXModel, chosen: np.ndarray, config: FitConfig, given:
     """Which body landmarks carry an offset, their joints, their start values and whether they are solved.
 
     ``given`` (33, 3), NaN where none (a previous fit's ``landmark_offsets``): those offsets are kept fixed.
-    Otherwise, with ``FitConfig.landmark_offsets`` and a solved shape, every fitted body landmark gets one, from 0.
+    Otherwise, with ``FitConfig.landmark_offsets`` and a solved shape, every fitted landmark of
+    ``FitConfig.landmark_offset_landmarks`` gets one, from 0.
     """
     table = keypoint_map(model)
-    body = chosen[chosen < NUM_BODY_LANDMARKS]
+    body = chosen[np.isin(chosen, np.asarray(config.landmark_offset_landmarks, np.int64))]
     body = body[table.kind[body] != KIND_NONE]
     if given is not None:
         given = np.asarray(given, np.float64)
