@@ -40,7 +40,8 @@ class Progress:
         done: items already done before this run (resumed work; they do not count towards the rate).
         stream: where to write (default ``sys.stderr``).
         quiet: write nothing.
-        ticker: on a terminal, redraw every ``TICK_S`` from a background thread.
+        ticker: redraw from a background thread while the work is inside one long call: every ``TICK_S`` on a
+            terminal, a line every ``LOG_INTERVAL_S`` otherwise (a log file then shows that the work goes on).
     """
 
     def __init__(self, total: int, label: str, *, unit: str = "frames", done: int = 0, stream=None,
@@ -57,7 +58,7 @@ class Progress:
         self._stop = threading.Event()
         self._thread = None
         self._draw(force=True)
-        if ticker and self._tty and not quiet:
+        if ticker and not quiet:
             self._thread = threading.Thread(target=self._tick, daemon=True)
             self._thread.start()
 
@@ -124,7 +125,7 @@ class Progress:
                 f"{rate:.1f} {self.unit}/s, {left}{status}")
 
     def _tick(self) -> None:
-        while not self._stop.wait(TICK_S):
+        while not self._stop.wait(TICK_S if self._tty else LOG_INTERVAL_S):
             self._draw(force=True)
 
     def _draw(self, force: bool = False, end: str = "") -> None:

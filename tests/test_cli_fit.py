@@ -245,3 +245,14 @@ def test_landmarks_from_a_file_without_offsets(fitted, demo, tmp_path):
                                "--keypoints", str(demo["folder"] / "keypoints.npz"), "--out", str(tmp_path / "out"),
                                "--landmarks-from", str(tmp_path / "old.npz")])
     _one_error_line(code, stderr, "--landmarks-from", "old.npz", "extra/landmark_offsets")
+
+
+def test_fit_writes_a_report_picture(fitted):
+    """report.png beside fit.npz: a picture (error per view over the frames, stage costs, betas)."""
+    import cv2
+
+    out, stdout = fitted
+    image = cv2.imread(str(out / "report.png"))
+    assert image is not None and image.shape[0] > 200 and image.shape[1] > 600
+    assert image.std() > 10, "the picture is blank"
+    assert str(out / "report.png") in stdout

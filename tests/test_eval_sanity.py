@@ -145,3 +145,27 @@ def test_extent_of_a_person():
     metres, vertices = ground_truth_in_metres(joints * 1000, np.ones((3, 4, 3)), units="mm")
     np.testing.assert_allclose(metres, joints)
     np.testing.assert_allclose(vertices, 1e-3)
+
+
+def test_per_joint_error_plot(files, tmp_path):
+    """`eval --plot PNG` draws the 55 joints' errors; one joint made 10 cm worse stands out as the tallest bar."""
+    import cv2
+
+    folder, _ = files
+    with np.load(folder / "fit.npz") as data:
+        joints = data["joints"].copy()
+    joints[:, 20, 0] += 0.1  # left wrist 10 cm off in every frame
+    np.savez(folder / "fit_wrist.npz", joints=joints)
+    code, out, err = run(["eval", "--fit", str(folder / "fit_wrist.npz"), "--gt", str(folder / "gt.npz"),
+                          "--plot", str(tmp_path / "joints.png")])
+    assert code == 0, err
+    image = cv2.imread(str(tmp_path / "joints.png"))
+    assert image is not None and image.shape[1] > 600
+    blue = (image[..., 0] > 150) & (image[..., 2] < 120)  # tab:blue bars
+    columns = np.flatnonzero(blue.any(0))
+    heights = blue.sum(0)
+    tallest = int(np.argmax(heights))
+    bars = np.split(columns, np.flatnonzero(np.diff(columns) > 1) + 1)
+    assert len(bars) >= 50, f"expected a bar per joint, found {len(bars)}"
+    index = next(i for i, bar in enumerate(bars) if tallest in bar)
+    assert index == 20, f"the tallest bar is joint {index}, expected the left wrist (20)"

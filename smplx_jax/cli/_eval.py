@@ -17,6 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="units of the ground truth's joints and vertices (default m; mm is converted); a body "
                              "whose size is implausible in these units is refused")
     parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the metrics as JSON")
+    parser.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                        help="also draw the error of each of the 55 joints (mean and 10th-90th percentile) as a PNG")
     parser.add_argument("--fps", type=float, default=None, help="frame rate (default: the fit's or gt's 'fps')")
     parser.add_argument("--model", default=None,
                         help="model for PVE when the fit has parameters but no vertices (default: the bundled one)")
@@ -80,6 +82,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.json is not None:
         check_json_path(args.json)
+    if args.plot is not None:
+        from smplx_jax.cli._pipeline import check_out_file
+
+        check_out_file(args.plot, "--plot")
     fit = _load_arrays(args.fit, "fit")
     gt = _load_arrays(args.gt, "ground-truth")
     for key in ("joints", "vertices"):
@@ -116,4 +122,16 @@ def run(args: argparse.Namespace) -> int:
         with atomic_write(args.json) as temporary:
             temporary.write_text(json.dumps(_to_json(payload), indent=2) + "\n")
         print(f"wrote {args.json}")
+    if args.plot is not None:
+        from smplx_jax.io import atomic_write
+        from smplx_jax.model import tables
+        from smplx_jax.viz import plot_joint_errors
+
+        joints = min(55, fit["joints"].shape[1], gt["joints"].shape[1])
+        frames = min(len(fit["joints"]), len(gt["joints"]))
+        errors = 1000 * np.linalg.norm(fit["joints"][:frames, :joints] - gt["joints"][:frames, :joints], axis=-1)
+        with atomic_write(args.plot) as temporary:
+            temporary.write_bytes(plot_joint_errors(errors, tables.SMPLX_JOINT_NAMES[:joints],
+                                                    title=f"{args.fit} vs {args.gt}: error per joint"))
+        print(f"wrote {args.plot}")
     return 0

@@ -282,6 +282,7 @@ def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, gl
     }
     if calibration:
         writers["calibration.json"] = lambda path: save_cameras(cameras, path)
+    writers["report.png"] = lambda path: path.write_bytes(fit_report(result, frame_start))
     if glb:
         writers["fit.glb"] = lambda path: save_fit_glb(  # the same GLB as `smplx-jax export --glb`
             path, {"params": params, "fps": result.fps, "model_name": result.model_name,
@@ -290,6 +291,23 @@ def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, gl
         for name, writer in writers.items():
             writer(stack.enter_context(atomic_write(out / name)))
     return [out / name for name in writers]
+
+
+def fit_report(result, frame_start: int = 0) -> bytes:
+    """report.png of a fit: reprojection error per view over the frames (swapped, left-out and interpolated frames
+    marked), the cost before and after each stage, the betas against their prior."""
+    import numpy as np
+
+    from smplx_jax.viz import StageCost, plot_fit_report
+
+    stages = [StageCost(s.name, s.initial_cost, s.cost, int(sum(s.steps)), s.seconds) for s in result.stats.stages]
+    error = np.where(np.asarray(result.rejected).T, np.nan, np.asarray(result.reprojection_error_px, np.float64))
+    verdict = result.quality.verdict if result.quality is not None else "not assessed"
+    return plot_fit_report(error, result.camera_names, frame_numbers=frame_start + np.arange(result.num_frames),
+                           swapped=np.asarray(result.swapped) | np.asarray(result.rejected),
+                           interpolated=np.asarray(result.interpolated), betas=np.asarray(result.betas),
+                           stages=stages, title=f"{result.num_frames} frames x {len(result.camera_names)} views, "
+                                                f"{result.model_name}; fit quality: {verdict}")
 
 
 def summary(result, seconds: float, *, parts: str) -> str:

@@ -14,7 +14,7 @@ from smplx_jax.viz._overlay import (
     grid_columns,
     scaled_intrinsics,
 )
-from smplx_jax.viz._plots import StageCost, plot_fit_report
+from smplx_jax.viz._plots import StageCost, plot_fit_report, plot_joint_errors
 from smplx_jax.viz._render import (
     Fragments,
     draw_keypoints,
@@ -43,6 +43,7 @@ __all__ = [
     "draw_overlays",
     "grid_columns",
     "plot_fit_report",
+    "plot_joint_errors",
     "project_vertices",
     "put_label",
     "rasterize",

@@ -123,3 +123,39 @@ def plot_fit_report(errors: np.ndarray, names: Sequence[str], *, frame_numbers: 
     figure.savefig(buffer, format="png", dpi=DPI)
     plt.close(figure)
     return buffer.getvalue()
+
+
+def plot_joint_errors(errors_mm: np.ndarray, names: Sequence[str], *, title: str = "") -> bytes:
+    """Per-joint error bars as PNG bytes: for each joint the mean distance to the ground truth over the frames, with
+    the 10th-90th percentile range.
+
+    Args:
+        errors_mm: (F, J) distance per frame and joint, millimetres (NaN where the ground truth has none).
+        names: (J,) joint names.
+        title: a line above the plot.
+    """
+    plt = _pyplot()
+    errors_mm = np.asarray(errors_mm, np.float64)
+    if errors_mm.ndim != 2 or errors_mm.shape[1] != len(names):
+        raise ValueError(f"errors_mm: shape {errors_mm.shape} found, expected (F, {len(names)})")
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(errors_mm, axis=0)
+            low, high = np.nanpercentile(errors_mm, [10, 90], axis=0)
+    index = np.arange(len(names))
+    figure, ax = plt.subplots(figsize=(FIGURE_WIDTH_IN, 3.8))
+    ax.bar(index, mean, color="tab:blue", yerr=np.stack([mean - low, high - mean]), capsize=1.5,
+           error_kw={"elinewidth": 0.6})
+    ax.set_xticks(index, list(names), rotation=90, fontsize=5.5)
+    ax.set_ylabel("error, mm (mean; bars 10th-90th percentile)")
+    ax.set_xlim(-0.7, len(names) - 0.3)
+    if title:
+        ax.set_title(title, fontsize=9)
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=DPI)
+    plt.close(figure)
+    return buffer.getvalue()
