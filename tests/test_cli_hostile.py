@@ -123,6 +123,12 @@ FOLDER_COMMANDS = ("fit", "run", "demo")
 # (case id, command line with {i} the inputs folder, {o} an empty output folder and {ro} an unwritable one,
 #  fragments the error line must contain)
 CASES = [
+    # batch ROOT --out OUT
+    ("batch: ROOT missing", "batch {i}/absent --out {o}/b", ["batch root", "absent: folder not found"]),
+    ("batch: ROOT without sessions", "batch {i}/folder.json --out {o}/b", ["no session found"]),
+    ("batch: --workers 0", "batch {i}/folder.json --out {o}/b --workers 0", ["--workers 0"]),
+    ("batch: --landmarks-from missing", "batch {i}/folder.json --out {o}/b --landmarks-from {i}/absent.npz",
+     ["--landmarks-from", "absent.npz: file not found"]),
     # convert IN OUT
     ("convert: IN missing", "convert {i}/absent.json {o}/c.json", ["absent.json: calibration file not found"]),
     ("convert: IN not a calibration", "convert {i}/fit.npz {o}/c.json", ["fit.npz: not a text file"]),
