@@ -12,6 +12,13 @@ in order; a case is skipped when the previous one predicts that it would end aft
 ends in under 5 minutes whatever the card. Memory: peak host RSS sampled during the
 steady call and, where the device reports it, the device's ``peak_bytes_in_use`` (a process-wide high-water mark).
 
+The table's fits use the library's default devices (every local device: on a node with k GPUs their windows are
+already spread over them). The sharded case (``--sharded``, on by default where JAX sees more than one device): the longest case fitted with its
+windows spread over every local device (``smplx_jax.fit(..., devices=None)``, one window per device at a time with
+``jax.shard_map``) and on the first device alone, in the same run: steady seconds of both, the speed-up and the
+largest joint difference (the issue's bar: 1e-5 m). On one device it is skipped (nothing to spread over); on CPU it
+can be checked with ``XLA_FLAGS=--xla_force_host_platform_device_count=2 PJRT_NPROC=3``.
+
     python benchmarks/gpu.py                 # on a machine with an accelerator
     python benchmarks/gpu.py --quick         # small, slow, on CPU: checks that the script runs
 """
@@ -85,6 +92,34 @@ def _predicted_s(rows: list[dict], frames: int, window: int) -> float:
     return 2.0 * frames * per_frame + compile_s
 
 
+def sharded_rows(model, sequence, *, parts: str, window: int) -> list[dict]:
+    """The sequence fitted on the first device and spread over all local devices: first and steady seconds of
+    each, frames/s, the speed-up over one device and the largest joint difference between the two fits."""
+    import time
+
+    config = _common.fit_config(parts, window=window)
+    rows, joints = [], []
+    for devices in (jax.local_devices()[:1], None):
+        call = lambda: smplx_jax.fit(model, sequence.cameras, sequence.keypoints, config,  # noqa: E731
+                                     devices=devices)
+        start = time.perf_counter()
+        call()
+        first = time.perf_counter() - start
+        start = time.perf_counter()
+        result = call()
+        steady = time.perf_counter() - start
+        joints.append(result.joints)
+        frames = result.num_frames
+        rows.append({"devices": 1 if devices else len(jax.local_devices()), "frames": frames, "window": window,
+                     "windows": result.stats.stage("joint").windows, "first_call_s": first, "steady_s": steady,
+                     "fps": frames / steady})
+    difference = float(np.abs(joints[0] - joints[1]).max())
+    for row in rows:
+        row["speedup"] = rows[0]["steady_s"] / row["steady_s"]
+        row["max_joint_difference_m"] = difference
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="CPU-sized check (slow): 4 views, 40 and 80 frames")
@@ -95,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--generate-frames", type=int, default=1000,
                         help="frames generated before the ping-pong extension (default 1000)")
     parser.add_argument("--budget-s", type=float, help="start no new case after this many seconds (default 240)")
+    parser.add_argument("--sharded", action=argparse.BooleanOptionalAction, default=None,
+                        help="also fit the longest case on all local devices vs one (default: where there are several)")
     parser.add_argument(_cache.FLAG, action="store_true", help=_cache.HELP)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=_common.RESULTS / "gpu.json")
@@ -138,6 +175,19 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {views:2d} views {frames:6d} frames window {window:5d}: first call {row['first_call_s']:.1f}"
                       f" s, steady {row['steady_s']:.2f} s, {row['fps']:.1f} frames/s{device_mb}", flush=True)
 
+    sharded: list[dict] = []
+    if args.sharded or (args.sharded is None and len(jax.local_devices()) > 1):
+        if len(jax.local_devices()) < 2:
+            print("  sharded case skipped: JAX sees one device (nothing to spread the windows over)", flush=True)
+        else:
+            window = min(args.windows)
+            chosen = [names[int(i)] for i in np.linspace(0, max_views, max_views, endpoint=False)]
+            sharded = sharded_rows(model, _View(sequence, chosen, max_frames), parts=args.parts, window=window)
+            for row in sharded:
+                print(f"  sharded case, {row['devices']} device(s): {row['frames']} frames window {window}: steady "
+                      f"{row['steady_s']:.2f} s, {row['fps']:.1f} frames/s, max joint difference "
+                      f"{row['max_joint_difference_m']:.1e} m", flush=True)
+
     _common.finish(info)
     print()
     print(f"smplx_jax.fit on {info['device']} ({', '.join(info['devices'])}), {dtype}, body+hands+face")
@@ -151,12 +201,19 @@ def main(argv: list[str] | None = None) -> int:
           "frames/s = frames / steady")
     if skipped:
         print(f"skipped after the {args.budget_s:g} s budget: {skipped}")
+    if sharded:
+        print()
+        print(f"windows spread over {len(jax.local_devices())} devices vs one ({max_views} views, {max_frames} frames)")
+        print(_common.format_table(sharded, [
+            ("devices", "devices", "d"), ("windows", "windows", "d"), ("first call s", "first_call_s", ".1f"),
+            ("steady s", "steady_s", ".2f"), ("frames/s", "fps", ".1f"), ("speed-up", "speedup", ".2f"),
+            ("max |joint diff| m", "max_joint_difference_m", ".1e")]))
     result = {
         "benchmark": "fit speed, accelerator", "machine": info, "dtype": dtype, "quick": args.quick,
         "problem": {"views": args.views, "frames": args.frames, "windows": args.windows, "parts": args.parts,
                     "seed": args.seed, "generate_s": generate_s, "generated_frames": generated,
                     "data": _common.SYNTHETIC_DATA},
-        "rows": rows, "skipped": skipped, "elapsed_s": budget.elapsed_s,
+        "rows": rows, "skipped": skipped, "sharded": sharded, "elapsed_s": budget.elapsed_s,
     }
     print(f"wrote {_common.write_json(result, args.out)} ({budget.elapsed_s:.0f} s in all)")
     return 0
