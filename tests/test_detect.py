@@ -287,7 +287,7 @@ def test_interrupted_run_resumes(tmp_path):
     """Ctrl-C after some chunks leaves no output file; the next run keeps those chunks and detects only the rest."""
     out = tmp_path / "keypoints.npz"
     videos = [str(VIDEOS[2]), str(VIDEOS[3])]
-    frames = 4
+    frames = 8  # enough work left after the second chunk that a loaded machine still interrupts it mid-run
     script = textwrap.dedent(f"""
         import sys
         from smplx_jax.detect import detect_videos

@@ -94,7 +94,10 @@ def test_swapped_camera_rotations_are_unusable(model, synthetic, real, case):
     cameras, keypoints = {"synthetic": synthetic, "real": real}[case]
     quality = run_fit(model, swap_rotations(cameras), keypoints).quality
     print(f"{case}: {quality}")
-    assert quality.verdict == "unusable" and codes(quality) & {"view_reprojection", "reprojection"}, str(quality)
+    # the wrong camera shows as reprojection error, or, once the fit leaves it out as disagreeing with the other
+    # views (FitConfig.reject_other_subject), as a view left out in most frames
+    assert quality.verdict == "unusable" and codes(quality) & {"view_reprojection", "reprojection",
+                                                               "view_disagrees"}, str(quality)
 
 
 def test_landmarks_on_one_pixel_are_unusable(model, synthetic):

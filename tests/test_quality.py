@@ -157,3 +157,22 @@ def test_the_verdict_rides_in_fit_npz(tmp_path):
         assert "extra/quality" in data.files
     back = FitQuality.from_json(load_fit(tmp_path / "fit.npz")["extra"]["quality"])
     assert back.verdict == "poor" and back.warnings == quality.warnings
+
+
+def test_a_view_left_out_in_most_frames_is_unusable():
+    """A view that disagrees with the others in most frames is mis-calibrated, not following a bystander."""
+    from smplx_jax.fitting import assess_fit
+
+    rng = np.random.default_rng(0)
+    frames, views = 20, 3
+    joints = np.zeros((frames, 127, 3))
+    rejected = np.zeros((views, frames), bool)
+    common = dict(reprojection_error_px=rng.uniform(2, 3, (frames, views)), body_size_px=np.full(views, 400.0),
+                  betas=np.zeros(10), joints=joints, interpolated=np.zeros(frames, bool),
+                  camera_names=["a", "b", "c"])
+    rejected[1, :3] = True  # a bystander for 3 frames: allowed
+    assert "view_disagrees" not in {w.code for w in assess_fit(**common, rejected=rejected).warnings}
+    rejected[1, :15] = True
+    quality = assess_fit(**common, rejected=rejected)
+    warning = next(w for w in quality.warnings if w.code == "view_disagrees")
+    assert warning.severity == "unusable" and "'b'" in warning.message and "75 %" in warning.message

@@ -264,7 +264,8 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitCo
                                problem.stacked[:, :, :NUM_BODY_LANDMARKS], problem.config.body_confidence_threshold)
     quality = assess_fit(reprojection_error_px=error, body_size_px=detection_size_px(
         problem.stacked[:, :, :NUM_BODY_LANDMARKS], problem.config.body_confidence_threshold), betas=np.asarray(betas),
-        joints=np.asarray(joints), interpolated=~problem.placed, camera_names=problem.cameras.names)
+        joints=np.asarray(joints), interpolated=~problem.placed, camera_names=problem.cameras.names,
+        rejected=problem.rejected)
     timings["total_s"] = time.perf_counter() - t_start
     return FitResult(
         params=params, betas=np.asarray(betas), joints=np.asarray(joints), landmarks=landmarks,

@@ -37,7 +37,7 @@ GOOD, POOR, UNUSABLE = "good", "poor", "unusable"
 VERDICTS = (GOOD, POOR, UNUSABLE)
 """Verdicts from best to worst."""
 WARNING_CODES = ("view_reprojection", "reprojection", "detections_collapsed", "view_unseen", "body_size",
-                 "proportions", "betas", "interpolated", "non_finite")
+                 "proportions", "betas", "interpolated", "non_finite", "view_disagrees")
 """The names of the checks (`QualityWarning.code`)."""
 
 _J = tables.JOINT_INDEX
@@ -85,6 +85,12 @@ class QualityLimits:
     """Fraction of frames interpolated (torso seen by fewer than two views) above which the fit is poor."""
     interpolated_unusable: float = 0.5
     """... and above which it is unusable."""
+    left_out_poor: float = 0.2
+    """Fraction of a view's frames left out because it disagrees with the other views (a bystander followed, see
+    `FitConfig.reject_other_subject`) above which the fit is poor ..."""
+    left_out_unusable: float = 0.5
+    """... and above which it is unusable: a view that disagrees most of the time is mis-calibrated or paired with
+    the wrong video, not following a bystander."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,8 +192,8 @@ def limb_ratios(joints: np.ndarray) -> dict[str, float]:
 
 
 def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, betas: np.ndarray,
-               joints: np.ndarray, interpolated: np.ndarray, camera_names, limits: QualityLimits = QualityLimits()
-               ) -> FitQuality:
+               joints: np.ndarray, interpolated: np.ndarray, camera_names, limits: QualityLimits = QualityLimits(),
+               rejected: np.ndarray | None = None) -> FitQuality:
     """The quality gate's verdict on a fit's outputs (module docstring).
 
     Args:
@@ -198,6 +204,7 @@ def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, b
         interpolated: (F,) bool, frames filled from their neighbours.
         camera_names: the C camera names.
         limits: the limits of every check.
+        rejected: optional (C, F) bool, view-frames the fit left out because they disagree with the other views.
 
     Returns:
         :class:`FitQuality`.
@@ -209,6 +216,16 @@ def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, b
 
     def warn(code: str, severity: str, message: str) -> None:
         warnings.append(QualityWarning(code, severity, message))
+
+    if rejected is not None:
+        share = np.asarray(rejected, bool).mean(axis=1)
+        for c, name in enumerate(names):
+            if share[c] > limits.left_out_poor:
+                severity = UNUSABLE if share[c] > limits.left_out_unusable else POOR
+                warn("view_disagrees", severity, f"camera {name!r}: left out in {100 * share[c]:.0f} % of the frames, "
+                     "its body far from where the other views put it: "
+                     + ("mis-calibrated or paired with the wrong video?" if severity == UNUSABLE
+                        else "a bystander followed, or the calibration is off"))
 
     # detections and reprojection, per view
     median_px = np.array([np.nanmedian(error[:, c]) if np.isfinite(error[:, c]).any() else np.nan

@@ -57,7 +57,8 @@ def _labelling_error(views: list[Cameras], references: np.ndarray, labels: np.nd
     triangulation of the others (as a fraction of the subject's height in it; views that see too little add 0)."""
     total = np.zeros(labels.shape[1])
     for view, camera in enumerate(views):
-        error = _view_error(camera, references[view], labels[view]) / height[view]
+        with np.errstate(divide="ignore", invalid="ignore"):  # a collapsed view has no height
+            error = _view_error(camera, references[view], labels[view]) / height[view]
         total += np.where(np.isfinite(error), error, 0.0)
     return total
 
