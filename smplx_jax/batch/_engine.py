@@ -157,12 +157,11 @@ def _run_on_ray(sessions: list[Session], job: Job, out: Path, record: Callable[[
 
     started = False
     if not ray.is_initialized():
-        options: dict = {"log_to_driver": False, "include_dashboard": False}
-        if address is None:
-            options.update(num_cpus=workers, object_store_memory=OBJECT_STORE_BYTES)
-        else:
-            options["address"] = address
-        ray.init(**options)
+        if address is None:  # a local instance: one worker per core (or --workers), no dashboard
+            ray.init(num_cpus=workers, object_store_memory=OBJECT_STORE_BYTES, include_dashboard=False,
+                     log_to_driver=False)
+        else:  # join a cluster ("auto", "host:port") or connect a Ray client ("ray://host:port")
+            ray.init(address=address, log_to_driver=False)
         started = True
     try:
         task = ray.remote(run_session).options(num_cpus=resources.cpus, num_gpus=resources.gpus,
