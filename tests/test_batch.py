@@ -23,7 +23,7 @@ from smplx_jax.batch import (DONE, FAILED, Record, Resources, Session, choose_en
 from smplx_jax.batch import _engine
 from test_cli_fit import run_cli
 
-ray = pytest.importorskip("ray")  # in the test extra; the local-pool tests below run without it too
+ray = pytest.importorskip("ray")  # in the test extra (pip install -e ".[test]")
 
 TESTS = Path(__file__).resolve().parent
 NUM_SESSIONS, NUM_CAMERAS, NUM_FRAMES = 6, 2, 8
