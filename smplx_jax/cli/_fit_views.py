@@ -126,6 +126,20 @@ def cameras_for_videos(cameras, sizes: Sequence[tuple[int, int]], *, command: st
     return rescale_cameras(cameras, target)
 
 
+def keypoints_of_views(path: Path, names: Sequence[str]):
+    """(Keypoints, stacked (C, F, 553, 3)) of the keypoint file's cameras ``names``, in that order; ValueError
+    naming the file when one is missing."""
+    from smplx_jax.io import load_keypoints
+    from smplx_jax.landmarks import stack_parts
+
+    detected = load_keypoints(path)
+    missing = [name for name in names if name not in detected.camera_names]
+    if missing:
+        raise ValueError(f"{path}: cameras {missing} missing; it has {list(detected.camera_names)}")
+    views = [detected.camera_names.index(name) for name in names]
+    return detected, stack_parts({part: array[views] for part, array in detected.parts().items()})
+
+
 def check_body_in_views(cameras, joints: np.ndarray, *, calib: Path) -> None:
     """ValueError naming each camera that does not see the fitted body: its pelvis (joints (F, J, 3), world metres)
     behind the camera or far outside the image in more than half of the frames."""

@@ -181,10 +181,9 @@ def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | No
 
     from smplx_jax._progress import Progress
     from smplx_jax.cli._fit_views import (check_body_in_views, check_reprojection, check_video_rates,
-                                          cameras_for_videos, pair_calibration, pair_videos)
+                                          cameras_for_videos, keypoints_of_views, pair_calibration, pair_videos)
     from smplx_jax.cli._posing import load_matching_model, pose_sequence
-    from smplx_jax.io import atomic_write, load_cameras, load_fit, load_keypoints
-    from smplx_jax.landmarks import stack_parts
+    from smplx_jax.io import atomic_write, load_cameras, load_fit
     from smplx_jax.viz import OverlayFrame, OverlayStyle, VideoWriter, draw_overlays, grid_columns
 
     videos = [Path(video) for video in videos]
@@ -205,12 +204,7 @@ def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | No
     check_body_in_views(cameras, np.asarray(fitted["joints"], np.float64), calib=calib)
     detections = None
     if keypoints is not None:
-        detected = load_keypoints(keypoints)
-        missing = [name for name in names if name not in detected.camera_names]
-        if missing:
-            raise ValueError(f"{keypoints}: cameras {missing} missing; it has {list(detected.camera_names)}")
-        views = [detected.camera_names.index(name) for name in names]
-        stacked = stack_parts({part: array[views] for part, array in detected.parts().items()})  # (C, Fk, N, 3)
+        detected, stacked = keypoints_of_views(keypoints, names)
         # Fit frame f is video frame start + f, keypoint frame start + f - keypoints_start.
         rows = start - keypoints_start + np.arange(num_frames)
         inside = (rows >= 0) & (rows < detected.num_frames)

@@ -79,10 +79,11 @@ def load_view_scene(fit: Path, *, calib: Path | None = None, keypoints: Path | N
     import numpy as np
 
     from smplx_jax.cameras import triangulate
-    from smplx_jax.cli._fit_views import check_body_in_views, check_video_rates, pair_calibration, pair_videos
+    from smplx_jax.cli._fit_views import (check_body_in_views, check_video_rates, keypoints_of_views,
+                                          pair_calibration, pair_videos)
     from smplx_jax.cli._posing import load_matching_model, pose_sequence
-    from smplx_jax.io import load_cameras, load_fit, load_keypoints
-    from smplx_jax.landmarks import PART_SLICES, stack_parts
+    from smplx_jax.io import load_cameras, load_fit
+    from smplx_jax.landmarks import PART_SLICES
     from smplx_jax.viz import ViewerScene, detection_rays
 
     fit = Path(fit)
@@ -104,12 +105,7 @@ def load_view_scene(fit: Path, *, calib: Path | None = None, keypoints: Path | N
         check_body_in_views(cameras, np.asarray(fitted["joints"], np.float64), calib=calib)
     triangulated = rays = None
     if keypoints is not None and cameras is not None:
-        detected = load_keypoints(keypoints)
-        missing = [name for name in names if name not in detected.camera_names]
-        if missing:
-            raise ValueError(f"{keypoints}: cameras {missing} missing; it has {list(detected.camera_names)}")
-        views = [detected.camera_names.index(name) for name in names]
-        stacked = stack_parts({part: array[views] for part, array in detected.parts().items()})  # (C, Fk, N, 3)
+        detected, stacked = keypoints_of_views(keypoints, names)
         used = np.concatenate([np.arange(stacked.shape[2])[PART_SLICES[part]]
                                for part in ("body", "left_hand", "right_hand")])
         rows = start - keypoints_start + np.arange(num_frames)

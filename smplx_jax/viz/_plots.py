@@ -47,6 +47,15 @@ def _pyplot():
     return plt
 
 
+def _png(plt, figure) -> bytes:
+    """The figure laid out and encoded as PNG bytes, then closed."""
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=DPI)
+    plt.close(figure)
+    return buffer.getvalue()
+
+
 def plot_fit_report(errors: np.ndarray, names: Sequence[str], *, frame_numbers: np.ndarray | None = None,
                     swapped: np.ndarray | None = None, interpolated: np.ndarray | None = None,
                     betas: np.ndarray | None = None, stages: Sequence[StageCost] = (), title: str = "") -> bytes:
@@ -118,11 +127,7 @@ def plot_fit_report(errors: np.ndarray, names: Sequence[str], *, frame_numbers: 
         ax.legend(fontsize=7)
     if title:
         figure.suptitle(title, fontsize=9)
-    figure.tight_layout()
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=DPI)
-    plt.close(figure)
-    return buffer.getvalue()
+    return _png(plt, figure)
 
 
 def plot_joint_errors(errors_mm: np.ndarray, names: Sequence[str], *, title: str = "") -> bytes:
@@ -154,8 +159,4 @@ def plot_joint_errors(errors_mm: np.ndarray, names: Sequence[str], *, title: str
     ax.set_xlim(-0.7, len(names) - 0.3)
     if title:
         ax.set_title(title, fontsize=9)
-    figure.tight_layout()
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=DPI)
-    plt.close(figure)
-    return buffer.getvalue()
+    return _png(plt, figure)
