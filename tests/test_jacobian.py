@@ -70,10 +70,11 @@ def pca_model():
     return smplx_jax.load_model(dtype=jnp.float64, use_pca=True, num_pca_comps=6)
 
 
-def _normal(lin: Linearisation, frames, smoothing):
+def _normal(lin: Linearisation, frames, smoothing, num_shared: int):
     """The pieces of the structured normal equations (what the solver uses of a linearisation)."""
-    n = normal_equations(lin, frames, smoothing)
-    return (n.frame_blocks, n.coupling, n.shared_block, n.gradient_x, n.gradient_s, n.features_x, n.features_s)
+    n = normal_equations(lin, frames, smoothing, num_shared)
+    features_s = jnp.pad(n.features_s, [(0, 0), (0, 0), (0, num_shared - n.features_s.shape[-1])])
+    return (n.frame_blocks, n.coupling, n.shared_block, n.gradient_x, n.gradient_s, n.features_x, features_s)
 
 
 def _close(got, want, label):
@@ -102,6 +103,7 @@ def test_analytic_linearisations_match_autodiff(model, pca_model, stage_name, ha
     if hands == "offsets":
         assert y.shared.shape == (model.num_betas + 3 * len(problem.offset_landmarks),)
     y = jax.tree_util.tree_map(lambda a: a + 0.05, y)
+    S = y.shared.shape[0]
     frame, constants = analytic.frame, analytic.constants
 
     def per_term(x_f, d_f):  # every term's (analytic, autodiff) pair, in one compiled program
@@ -116,11 +118,11 @@ def test_analytic_linearisations_match_autodiff(model, pca_model, stage_name, ha
         return pairs
 
     for term, (got, want) in zip(stage.terms, jax.jit(jax.vmap(per_term))(y.frames, analytic.data)):
-        for a, b, label in zip(_normal(got, y.frames, analytic.smoothing), _normal(want, y.frames, analytic.smoothing),
+        for a, b, label in zip(_normal(got, y.frames, analytic.smoothing, S), _normal(want, y.frames, analytic.smoothing, S),
                                NORMAL_PARTS):
             _close(a, b, f"{stage_name} {hands}: term {term.name}, {label}")
-    for a, b, label in zip(_normal(eqx.filter_jit(analytic.linearise)(y), y.frames, analytic.smoothing),
-                           _normal(eqx.filter_jit(automatic.linearise)(y), y.frames, automatic.smoothing),
+    for a, b, label in zip(_normal(eqx.filter_jit(analytic.linearise)(y), y.frames, analytic.smoothing, S),
+                           _normal(eqx.filter_jit(automatic.linearise)(y), y.frames, automatic.smoothing, S),
                            NORMAL_PARTS):
         _close(a, b, f"{stage_name} {hands}: whole stage, {label}")
 

@@ -88,7 +88,7 @@ def _float64():
 @pytest.mark.parametrize("frame", [ToyFrame(), AnalyticToyFrame()], ids=["autodiff", "diagonal-priors"])
 def test_normal_equations_equal_dense_jacobian(num_frames, frame):
     problem, y = _problem(num_frames, frame)
-    normal = normal_equations(problem.linearise(y), y.frames, problem.smoothing)
+    normal = normal_equations(problem.linearise(y), y.frames, problem.smoothing, y.shared.shape[0])
     jac, r, _ = _dense(problem, y)
     gradient = jac.T @ r
     np.testing.assert_allclose(np.concatenate([np.ravel(normal.gradient_x), normal.gradient_s]), gradient,
@@ -105,7 +105,7 @@ def test_normal_equations_equal_dense_jacobian(num_frames, frame):
 @pytest.mark.parametrize("num_frames", [2, 9])
 def test_damped_step_solves_the_damped_system(num_frames):
     problem, y = _problem(num_frames)
-    normal = normal_equations(problem.linearise(y), y.frames, problem.smoothing)
+    normal = normal_equations(problem.linearise(y), y.frames, problem.smoothing, y.shared.shape[0])
     damping = 0.3
     # enough CG iterations to converge on this size; with F < 3 one iteration is exact by construction
     dx, ds = damped_step(normal, jnp.asarray(damping), cg_iterations=60)

@@ -39,6 +39,8 @@ class FrameConstants(eqx.Module):
     """The kinematic joint whose frame keypoint k's offset turns with (0 where it has none)."""
     ancestors: Float[Array, "55 55"]
     """[a, j] = 1 when joint j is a or an ancestor of a (the joints whose rotation moves a's frame)."""
+    offset_span: int = eqx.field(static=True, default=0)
+    """Only keypoints [0, offset_span) carry offsets: the others' rows need no offset columns."""
 
     @property
     def num_offsets(self) -> int:
@@ -76,10 +78,27 @@ class PosedDerivatives(eqx.Module):
     shared: Float[Array, "S"]
     keypoints: Float[Array, "K 3"]
     d_keypoints: Float[Array, "K 3 P"]
-    d_keypoints_s: Float[Array, "K 3 S"]
+    d_keypoints_s: Float[Array, "K 3 T"]
+    """With respect to the solved betas, the leading T shared variables (T = 0 when the shape is fixed)."""
+    d_offsets: Float[Array, "K_o 3 O"]
+    """Keypoints [0, K_o) with respect to the solved landmark offsets, the O = S - T shared variables after the betas
+    (K_o = FrameConstants.offset_span; 0 x 3 x 0 when the offsets are not solved). The other keypoints and the
+    features do not move with the offsets."""
     features: Float[Array, "G"]
     d_features: Float[Array, "G P"]
-    d_features_s: Float[Array, "G S"]
+    d_features_s: Float[Array, "G T"]
+    """With respect to the solved betas."""
+
+    def shared_jacobian(self, start: int, stop: int) -> tuple[tuple[int, int, Array], ...]:
+        """Keypoints [start, stop) with respect to the shared variables, in runs (a, b, (b - a, 3, T_run)): the
+        runs that carry offsets have the betas' and the offsets' columns, the others only the betas'."""
+        cut = min(max(self.d_offsets.shape[0], start), stop)
+        runs = []
+        if cut > start:
+            runs.append((start, cut, jnp.concatenate([self.d_keypoints_s[start:cut], self.d_offsets[start:cut]], -1)))
+        if stop > cut:
+            runs.append((cut, stop, self.d_keypoints_s[cut:stop]))
+        return tuple(runs)
 
 
 def frame_params(layout: Layout, free: tuple[int, ...], x: Float[Array, "P"], s: Float[Array, "S"],
@@ -193,13 +212,15 @@ def pose_frame_derivatives(layout: Layout, free: tuple[int, ...], x, s, base, co
             columns = np.asarray(expression_free, np.int32)
             d_keypoints = d_keypoints.at[..., columns].add(dk[..., num_shared:])
             d_features = d_features.at[..., columns].add(df[..., num_shared:])
+    d_offsets = jnp.zeros((0, 3, 0), x.dtype)
     if solved_offsets:
-        # d keypoint_k / d offset_l = R_a(k) where k carries l: columns (l, b) of the offsets after the betas
-        d_offsets = jnp.einsum("kab,kl->kalb", offset_rotation, constants.offset_select)
-        d_keypoints_s = jnp.concatenate([d_keypoints_s, d_offsets.reshape(keypoints.shape + (-1,))], axis=-1)
-        d_features_s = jnp.concatenate(
-            [d_features_s, jnp.zeros((NUM_SMOOTHED_JOINTS, 3, s.shape[0] - num_shared), x.dtype)], axis=-1)
+        # d keypoint_k / d offset_l = R_a(k) where k carries l: columns (l, b) of the offsets after the betas, for the
+        # keypoints that may carry one
+        span = constants.offset_span
+        d_offsets = jnp.einsum("kab,kl->kalb", offset_rotation[:span], constants.offset_select[:span])
+        d_offsets = d_offsets.reshape(span, 3, -1)
     return PosedDerivatives(
         variables=x, shared=s, keypoints=keypoints, d_keypoints=d_keypoints, d_keypoints_s=d_keypoints_s,
-        features=joints[:NUM_SMOOTHED_JOINTS].ravel(), d_features=d_features.reshape(3 * NUM_SMOOTHED_JOINTS, -1),
-        d_features_s=d_features_s.reshape(3 * NUM_SMOOTHED_JOINTS, s.shape[0]))
+        d_offsets=d_offsets, features=joints[:NUM_SMOOTHED_JOINTS].ravel(),
+        d_features=d_features.reshape(3 * NUM_SMOOTHED_JOINTS, -1),
+        d_features_s=d_features_s.reshape(3 * NUM_SMOOTHED_JOINTS, num_shared))

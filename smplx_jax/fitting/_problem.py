@@ -165,7 +165,8 @@ class FitProblem:
                                     betas=jnp.asarray(betas, dtype), offsets=jnp.asarray(offsets, dtype),
                                     offset_select=jnp.asarray(select, dtype),
                                     offset_joint=jnp.asarray(offset_joint, jnp.int32),
-                                    ancestors=jnp.asarray(ancestors_inclusive(self.model.parents), dtype)),
+                                    ancestors=jnp.asarray(ancestors_inclusive(self.model.parents), dtype),
+                                    offset_span=int(np.flatnonzero(select.any(1)).max(initial=-1)) + 1),
             "pose_prior": {"l2": jnp.asarray(config.reg_l2_weight * scale[free], dtype),
                            "l1": jnp.asarray(config.reg_l1_weight * scale[free], dtype)},
         }

@@ -127,7 +127,6 @@ class KeypointTerm(Term):
 
     def linearise(self, frame, data, constants, shared):
         points = frame.keypoints[self.start:self.stop]
-        num = points.shape[0]
 
         def one(point, data_k):
             return self._point_rows(point, data_k, shared)[0].reshape(-1)
@@ -136,11 +135,15 @@ class KeypointTerm(Term):
         rows = jax.vmap(jax.jacfwd(one))(points, data)  # (K, R_k, 3)
         factor, reduced = _compress(rows, values)
         d_x = frame.d_keypoints[self.start:self.stop]
-        d_s = frame.d_keypoints_s[self.start:self.stop]
         # (K, 3 rows, 3) x (K, 3, P): products and a sum over the small axis, which XLA fuses
-        wrt_x = jnp.sum(factor[..., None] * d_x[:, None], axis=2).reshape(3 * num, -1)
-        wrt_s = jnp.sum(factor[..., None] * d_s[:, None], axis=2).reshape(3 * num, d_s.shape[-1])
-        return Linearisation(rows=(Rows(reduced.reshape(-1), wrt_x, wrt_s),), on_x=(), on_s=(), features=None)
+        wrt_x = jnp.sum(factor[..., None] * d_x[:, None], axis=2)
+        # one Rows per run of keypoints with the same shared columns (only those with offsets carry the offsets')
+        out = []
+        for a, b, d_s in frame.shared_jacobian(self.start, self.stop):
+            k = slice(a - self.start, b - self.start)
+            wrt_s = jnp.sum(factor[k, ..., None] * d_s[:, None], axis=2).reshape(3 * (b - a), d_s.shape[-1])
+            out.append(Rows(reduced[k].reshape(-1), wrt_x[k].reshape(3 * (b - a), -1), wrt_s))
+        return Linearisation(rows=tuple(out), on_x=(), on_s=(), features=None)
 
 
 class Reprojection(KeypointTerm):

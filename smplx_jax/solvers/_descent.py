@@ -37,7 +37,7 @@ class _DescentState(eqx.Module):
 
 def linearised_normal_equations(problem: SequenceProblem, y: SequenceVariables) -> NormalEquations:
     """The structured H and gradient of ``problem`` at ``y``."""
-    return normal_equations(problem.linearise(y), y.frames, problem.smoothing)
+    return normal_equations(problem.linearise(y), y.frames, problem.smoothing, y.shared.shape[0])
 
 
 class SequenceDescent(optx.AbstractDescent[SequenceVariables, Any, _DescentState]):

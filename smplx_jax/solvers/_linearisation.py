@@ -16,8 +16,9 @@ class Rows(eqx.Module):
     residual: Float[Array, "R"]
     wrt_x: Float[Array, "R P"]
     """d residual / d x_f."""
-    wrt_s: Float[Array, "R S"]
-    """d residual / d s (zero columns when S = 0)."""
+    wrt_s: Float[Array, "R T"]
+    """d residual / d s[:T]: the leading T <= S shared variables, those that move these rows (the rest have zero
+    derivative and no columns; T = S when every shared variable may move them, T = 0 when S = 0)."""
 
 
 class Diagonal(eqx.Module):

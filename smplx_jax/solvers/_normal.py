@@ -8,6 +8,10 @@ solved by conjugate gradients, preconditioned by the exact inverse of its arrowh
 temporal terms' diagonal blocks, their coupling to the shared variables, the shared block), eliminating the frames
 first (Schur complement on the shared variables). Without temporal terms that preconditioner is the exact system,
 so one iteration gives the exact step.
+
+Rows that only the leading T < S shared variables move (a face landmark and the betas, when the shared variables are
+[betas, body landmark offsets]) carry only those T columns (:class:`~smplx_jax.solvers.Rows`); their products are
+accumulated into the leading block, so the zero columns cost nothing.
 """
 
 from __future__ import annotations
@@ -36,7 +40,8 @@ class NormalEquations(eqx.Module):
     gradient_x: Float[Array, "F P"]
     gradient_s: Float[Array, "S"]
     features_x: Float[Array, "F G P"]
-    features_s: Float[Array, "F G S"]
+    features_s: Float[Array, "F G T"]
+    """The features' Jacobian with respect to the leading T <= S shared variables (the rest do not move them)."""
     preconditioner_x: Float[Array, "F P P"]
     """A_f plus the temporal terms' diagonal blocks: what the preconditioner inverts per frame."""
     preconditioner_s: Float[Array, "S S"]
@@ -52,12 +57,19 @@ class NormalEquations(eqx.Module):
         hx = jnp.einsum("fpq,fq->fp", self.frame_blocks, vx) + jnp.einsum("fps,s->fp", self.coupling, vs)
         hs = jnp.einsum("fps,fp->s", self.coupling, vx) + self.shared_block @ vs
         if self.coupled:
+            t = self.features_s.shape[-1]
             hx = hx + self.smoothing.variables[None, :] * second_difference_transpose(second_difference(vx))
-            dg = jnp.einsum("fgp,fp->fg", self.features_x, vx) + jnp.einsum("fgs,s->fg", self.features_s, vs)
+            dg = jnp.einsum("fgp,fp->fg", self.features_x, vx) + jnp.einsum("fgt,t->fg", self.features_s, vs[:t])
             q = self.smoothing.features * second_difference_transpose(second_difference(dg))
             hx = hx + jnp.einsum("fgp,fg->fp", self.features_x, q)
-            hs = hs + jnp.einsum("fgs,fg->s", self.features_s, q)
+            hs = hs + _pad_last(jnp.einsum("fgt,fg->t", self.features_s, q), hs.shape[0])
         return hx, hs
+
+
+def _pad_last(a: Array, size: int, axes: int = 1) -> Array:
+    """``a`` with its last ``axes`` axes zero-padded at the end to ``size`` (a leading block into the full one)."""
+    pad = [(0, 0)] * (a.ndim - axes) + [(0, size - n) for n in a.shape[a.ndim - axes:]]
+    return jnp.pad(a, pad) if any(p for _, p in pad) else a
 
 
 def _gram_diagonal(num_frames: int, dtype) -> Float[Array, "F"]:
@@ -68,13 +80,19 @@ def _gram_diagonal(num_frames: int, dtype) -> Float[Array, "F"]:
             + jnp.concatenate([zero, zero, ones]))
 
 
-def normal_equations(lin: Linearisation, frames: Float[Array, "F P"], smoothing: Smoothing) -> NormalEquations:
-    """Assemble the structured H and gradient from every frame's linearisation (leading F) at ``frames``."""
+def normal_equations(lin: Linearisation, frames: Float[Array, "F P"], smoothing: Smoothing, num_shared: int
+                     ) -> NormalEquations:
+    """Assemble the structured H and gradient from every frame's linearisation (leading F) at ``frames``, with S =
+    ``num_shared`` shared variables."""
     if lin.features is None:
         raise ValueError("normal_equations: the linearisation has no features; a frame function's linearise must "
                          "give them (Linearisation.features)")
     num_frames, num_x = frames.shape
-    num_s = lin.features.wrt_s.shape[-1]
+    num_s = num_shared
+    for rows in lin.rows + (lin.features,):
+        if rows.wrt_s.shape[-1] > num_s:
+            raise ValueError(f"normal_equations: rows with {rows.wrt_s.shape[-1]} shared columns, but the problem "
+                             f"has {num_s} shared variables; expected at most {num_s}")
     dtype = frames.dtype
     a = jnp.zeros((num_frames, num_x, num_x), dtype)
     b = jnp.zeros((num_frames, num_x, num_s), dtype)
@@ -83,10 +101,10 @@ def normal_equations(lin: Linearisation, frames: Float[Array, "F P"], smoothing:
     grad_s = jnp.zeros((num_s,), dtype)
     for rows in lin.rows:
         a = a + jnp.einsum("frp,frq->fpq", rows.wrt_x, rows.wrt_x)
-        b = b + jnp.einsum("frp,frs->fps", rows.wrt_x, rows.wrt_s)
-        c = c + jnp.einsum("frs,frt->st", rows.wrt_s, rows.wrt_s)
+        b = b + _pad_last(jnp.einsum("frp,frs->fps", rows.wrt_x, rows.wrt_s), num_s)
+        c = c + _pad_last(jnp.einsum("frs,frt->st", rows.wrt_s, rows.wrt_s), num_s, axes=2)
         grad_x = grad_x + jnp.einsum("frp,fr->fp", rows.wrt_x, rows.residual)
-        grad_s = grad_s + jnp.einsum("frs,fr->s", rows.wrt_s, rows.residual)
+        grad_s = grad_s + _pad_last(jnp.einsum("frs,fr->s", rows.wrt_s, rows.residual), num_s)
     diag_x = jnp.zeros((num_frames, num_x), dtype)
     for d in lin.on_x:
         diag_x = diag_x + d.derivative**2
@@ -104,11 +122,11 @@ def normal_equations(lin: Linearisation, frames: Float[Array, "F P"], smoothing:
         smooth_g = smoothing.features * second_difference_transpose(second_difference(lin.features.residual))
         grad_x = grad_x + smoothing.variables[None, :] * second_difference_transpose(second_difference(frames))
         grad_x = grad_x + jnp.einsum("fgp,fg->fp", gx, smooth_g)
-        grad_s = grad_s + jnp.einsum("fgs,fg->s", gs, smooth_g)
+        grad_s = grad_s + _pad_last(jnp.einsum("fgs,fg->s", gs, smooth_g), num_s)
         block_x = a + smoothing.features * count[:, None, None] * jnp.einsum("fgp,fgq->fpq", gx, gx)
         block_x = block_x + jax.vmap(jnp.diag)(count[:, None] * smoothing.variables[None, :])
         moved_s = second_difference(gs)  # the shared variables move every frame at once: exact H_ss
-        block_s = c + smoothing.features * jnp.einsum("fgs,fgt->st", moved_s, moved_s)
+        block_s = c + smoothing.features * _pad_last(jnp.einsum("fgs,fgt->st", moved_s, moved_s), num_s, axes=2)
     return NormalEquations(frame_blocks=a, coupling=b, shared_block=c, gradient_x=grad_x, gradient_s=grad_s,
                            features_x=gx, features_s=gs, preconditioner_x=block_x, preconditioner_s=block_s,
                            smoothing=smoothing)
