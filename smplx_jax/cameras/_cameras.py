@@ -145,8 +145,9 @@ def project_np(cameras: Cameras, points: np.ndarray) -> tuple[np.ndarray, np.nda
     def per_camera(array):
         return array.reshape((1,) * batch_ndim + (array.shape[0], 1) + array.shape[1:])
 
-    # x_cam[..., c, n, i] = sum_j R[c, i, j] points[..., n, j] + t[c, i]
-    x_cam = np.einsum("cij,...nj->...cni", R, points) + per_camera(t)
+    # x_cam[..., c, n, i] = sum_j R[c, i, j] points[..., n, j] + t[c, i] (a broadcast matmul: NumPy's einsum of this
+    # form does not use BLAS and is several times slower)
+    x_cam = points[..., None, :, :] @ np.swapaxes(R, 1, 2) + per_camera(t)
     depth = x_cam[..., 2]
     safe_depth = np.where(depth == 0, 1.0, depth)
     xy = x_cam[..., :2] / safe_depth[..., None]

@@ -94,9 +94,10 @@ def _consensus_chunk(cameras, pixels, confidence, grams, keep) -> np.ndarray:
         inliers = seen[None] & (error < INLIER_PX) & (_depth(cameras, candidates) > 0)
     kept = keep.astype(np.float64)
     # per pair and set: summed confidence of the agreeing views, their count and summed error
-    agreeing = np.einsum("pcn,ec->pen", np.where(inliers, confidence[None], 0.0), kept)
-    count = np.einsum("pcn,ec->pen", inliers.astype(np.float64), kept)
-    total_error = np.einsum("pcn,ec->pen", np.where(inliers, np.nan_to_num(error), 0.0), kept)
+    # (E, C) @ (P, C, n) -> (P, E, n): sums over the views of each set (matmul: NumPy's einsum would not use BLAS)
+    agreeing = kept @ np.where(inliers, confidence[None], 0.0)
+    count = kept @ inliers.astype(np.float64)
+    total_error = kept @ np.where(inliers, np.nan_to_num(error), 0.0)
     # most confident agreeing views first, then the smaller error
     score = agreeing - 1e-3 * total_error / np.maximum(count, 1.0)
     pair_seen = (seen[pairs[:, 0]] & seen[pairs[:, 1]])[:, None, :]  # (P, 1, n)
@@ -130,7 +131,10 @@ def _triangulate_sets(cameras: Cameras, keypoints: np.ndarray, min_confidence: f
     for start in range(0, num_points, chunk):
         part = slice(start, start + chunk)
         weights[:, :, part] = _consensus_chunk(cameras, pixels[:, part], confidence[:, part], grams[:, part], keep)
-    points = _solve_gram(np.einsum("ecn,cnij->enij", (weights > 0).astype(np.float64), grams))
+    # per set and point, the normal equations summed over the views it keeps: (n, E, C) @ (n, C, 16)
+    used = np.moveaxis((weights > 0).astype(np.float64), 2, 0)
+    summed = used @ np.moveaxis(grams.reshape(num_cameras, num_points, 16), 1, 0)
+    points = _solve_gram(np.moveaxis(summed, 0, 1).reshape(len(keep), num_points, 4, 4))
     return weights, points, confidence, pixels
 
 
@@ -193,7 +197,7 @@ def triangulate_leave_one_out(cameras: Cameras, keypoints: np.ndarray, *,
 def _depth(cameras: Cameras, points: np.ndarray) -> np.ndarray:
     """Camera z of points (..., N, 3) in every camera: (..., C, N)."""
     R, t = np.asarray(cameras.R, np.float64), np.asarray(cameras.t, np.float64)
-    return np.einsum("cj,...nj->...cn", R[:, 2], points) + t[:, None, 2]
+    return np.swapaxes(points @ R[:, 2].T, -1, -2) + t[:, None, 2]
 
 
 def _reprojection_error(cameras: Cameras, points: np.ndarray, pixels: np.ndarray) -> np.ndarray:

@@ -88,30 +88,38 @@ def detect_swaps(cameras: Cameras, body: np.ndarray) -> np.ndarray:
         return _detect_swaps_two_views(cameras, body, height)
     current = body.copy()
     views = [cameras.select([name]) for name in cameras.names]
+    # Frames are judged independently, so each round looks only at the frames the previous one repaired (the others
+    # would be judged as before), and each trial only at the frames where it is a candidate
+    active = np.arange(num_frames)
     for _ in range(SWAP_ROUNDS):
         # each view is judged against the other views only (a swapped view would pull its own reference to itself)
-        references = triangulate_leave_one_out(cameras, current, min_confidence=0.5)
-        score = _labelling_error(views, references, current, height)
-        gain, best = np.zeros(num_frames), np.full(num_frames, -1)
+        labels, scale = current[:, active], height[:, active]
+        references = triangulate_leave_one_out(cameras, labels, min_confidence=0.5)
+        score = _labelling_error(views, references, labels, scale)
+        gain, best = np.zeros(len(active)), np.full(len(active), -1)
         for view in range(num_cameras):
-            plain = _view_error(views[view], references[view], current[view])
-            mirrored = _view_error(views[view], references[view], current[view][:, BODY_SWAP])
-            candidate = (mirrored < SWAP_RATIO * plain) & (plain > SWAP_MIN_ERROR * height[view]) & ~swapped[view]
-            if not candidate.any():
+            plain = _view_error(views[view], references[view], labels[view])
+            mirrored = _view_error(views[view], references[view], labels[view][:, BODY_SWAP])
+            candidate = np.flatnonzero((mirrored < SWAP_RATIO * plain) & (plain > SWAP_MIN_ERROR * scale[view])
+                                       & ~swapped[view, active])
+            if not len(candidate):
                 continue
             # of the candidates of a frame, repair the one that makes all views agree best (the clearest by its own
             # ratio can be a view judged against references that another swapped view spoils)
-            trial = current.copy()
+            trial = labels[:, candidate]
             trial[view] = trial[view][:, BODY_SWAP]
             trial_score = _labelling_error(views, triangulate_leave_one_out(cameras, trial, min_confidence=0.5),
-                                           trial, height)
-            better = candidate & (score - trial_score > gain)
-            gain[better], best[better] = (score - trial_score)[better], view
-        frames = np.flatnonzero(best >= 0)
-        if not len(frames):
+                                           trial, scale[:, candidate])
+            better = score[candidate] - trial_score > gain[candidate]
+            gain[candidate[better]] = (score[candidate] - trial_score)[better]
+            best[candidate[better]] = view
+        repaired = np.flatnonzero(best >= 0)
+        if not len(repaired):
             break
-        swapped[best[frames], frames] = True
-        current[best[frames], frames] = current[best[frames], frames][:, BODY_SWAP]
+        frames = active[repaired]
+        swapped[best[repaired], frames] = True
+        current[best[repaired], frames] = current[best[repaired], frames][:, BODY_SWAP]
+        active = frames
     # A labelling and its mirror image fit the views equally well (flags on views A and B = a flag on view C, body
     # mirrored): keep the one that flags fewer of the views that see the body; on a tie, the one whose body faces
     # forward (:func:`chirality`)
@@ -187,17 +195,20 @@ def detect_other_subject(cameras: Cameras, body: np.ndarray) -> np.ndarray:
         # by its own error can be a view judged against references that the culprit spoils)
         score = np.full((num_cameras, num_frames), np.inf)
         for view in np.flatnonzero(far.any(1)):
-            trial = current.copy()
+            frames = np.flatnonzero(far[view])  # frames are judged independently: only where the view is far
+            trial = current[:, frames]
             trial[view, :, :, 2] = 0.0
-            kept = seen & ~rejected
+            kept = (seen & ~rejected)[:, frames]
             kept[view] = False
-            score[view] = np.where(far[view], _agreement(cameras, views, trial, torso, kept), np.inf)
+            score[view, frames] = _agreement(cameras, views, trial, torso[:, frames], kept)
         best = np.argmin(score, axis=0)
         frames = np.flatnonzero(far.any(0) & (remaining > 2) & np.isfinite(score.min(0)))
         if not len(frames):
             break
         rejected[best[frames], frames] = True
         current[best[frames], frames, :, 2] = 0.0
+    if not rejected.any():
+        return rejected
     # a view-frame left out but in agreement with the views that remain was blamed for another's fault: it returns
     error = _torso_error(views, triangulate_leave_one_out(cameras, current, min_confidence=TORSO_CONFIDENCE),
                          torso, seen)
