@@ -125,8 +125,10 @@ def _row(label: str, commit: str, child: Child, first: dict, steady: list[dict],
 
 
 def compare(rev: str, *, views: int, frames: int, fit_hands: bool, fit_face: bool, seed: int, repeats: int,
-            ours_commit: str | None, cache_dir: str | None = None, log=print) -> dict[str, Any]:
-    """Time the case with this checkout's code ("ours") and REV's; returns both rows and the ratios ours / REV."""
+            ours_commit: str | None, cache_dir: str | None = None, ours_args: tuple[str, ...] = (), log=print
+            ) -> dict[str, Any]:
+    """Time the case with this checkout's code ("ours") and REV's; returns both rows and the ratios ours / REV.
+    ``ours_args``: extra ``_time_fit.py`` options for ours only (``--no-landmark-offsets``)."""
     commit = resolve(rev)
     case_args = ["--views", str(views), "--frames", str(frames), "--fit-hands", str(int(fit_hands)),
                  "--fit-face", str(int(fit_face)), "--seed", str(seed)]
@@ -134,7 +136,7 @@ def compare(rev: str, *, views: int, frames: int, fit_hands: bool, fit_face: boo
         case_args += ["--cache-dir", cache_dir]
     with worktree(commit) as tree, contextlib.ExitStack() as stack:
         log(f"  compare: {rev} ({commit[:12]}) checked out in {tree}")
-        ours = Child("ours", ROOT, case_args)
+        ours = Child("ours", ROOT, case_args + list(ours_args))
         stack.callback(ours.close)
         theirs = Child(rev, tree, case_args)
         stack.callback(theirs.close)
@@ -155,7 +157,7 @@ def compare(rev: str, *, views: int, frames: int, fit_hands: bool, fit_face: boo
         return None if a is None or not b else a / b
 
     return {"rev": rev, "rev_commit": commit, "views": views, "frames": frames, "fit_hands": fit_hands,
-            "fit_face": fit_face, "seed": seed, "repeats": repeats, "rows": rows,
+            "fit_face": fit_face, "seed": seed, "repeats": repeats, "rows": rows, "ours_args": list(ours_args),
             "ratio_steady": ratio("steady_s"), "ratio_first_call": ratio("first_call_s"),
             "same_case": rows[0]["case_sha256"] == rows[1]["case_sha256"],
             "order": "first calls ours then REV; steady calls alternating ABBA (ours, REV, REV, ours, ...)"}

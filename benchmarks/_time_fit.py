@@ -17,6 +17,7 @@ commands between two such children (``_compare.py``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import sys
@@ -81,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fit-face", type=int, choices=[0, 1], required=True)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache-dir", help="turn JAX's persistent compilation cache on in this folder")
+    parser.add_argument("--no-landmark-offsets", action="store_true",
+                        help="FitConfig(landmark_offsets=False), where the tree's FitConfig has that field")
     args = parser.parse_args(argv)
 
     _isolate()
@@ -98,6 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     sequence = _synthetic_sequence()(model, num_cameras=args.views, num_frames=args.frames, seed=args.seed)
     generate_s = time.perf_counter() - start
     config = smplx_jax.FitConfig(fit_hands=bool(args.fit_hands), fit_face=bool(args.fit_face))
+    if args.no_landmark_offsets and hasattr(config, "landmark_offsets"):
+        config = dataclasses.replace(config, landmark_offsets=False)
     cache_dir = jax.config.jax_compilation_cache_dir
     _say(event="ready", smplx_jax_file=smplx_jax.__file__, foreign_modules=_foreign_modules(args.tree.resolve()),
          jax_version=jax.__version__,

@@ -64,7 +64,9 @@ def sweep_cases(args) -> list[dict]:
 
     def add(views, frames, parts, sweep):
         key = (views, frames, parts)
-        cases.setdefault(key, {"views": views, "frames": frames, "parts": parts, "sweeps": []})["sweeps"].append(sweep)
+        config = {"landmark_offsets": False} if args.no_landmark_offsets else {}
+        cases.setdefault(key, {"views": views, "frames": frames, "parts": parts, "sweeps": [],
+                               "config": config})["sweeps"].append(sweep)
 
     add(args.ref_views, args.ref_frames, "face", "reference")
     for views in args.views:
@@ -179,6 +181,7 @@ def run_compare(args, info) -> dict | None:
     return _compare.compare(args.compare, views=args.ref_views, frames=args.ref_frames, fit_hands=fit_hands,
                             fit_face=fit_face, seed=args.seed, repeats=args.repeats, ours_commit=info["commit"],
                             cache_dir=info["compilation_cache"]["cache_dir"],
+                            ours_args=("--no-landmark-offsets",) if args.no_landmark_offsets else (),
                             log=lambda text: print(text, flush=True))
 
 
@@ -189,6 +192,7 @@ def print_compare(comparison: dict, info: dict) -> None:
           f"seed, two timing processes in the same run")
     print(_common.describe_machine(info))
     modified = " + uncommitted library changes" if info.get("library_modified") else ""
+    modified += ", landmark offsets off" if comparison.get("ours_args") else ""
     rows = [{**r, "label": (f"ours ({(r['commit'] or '?')[:12]}{modified})" if r["code"] == "ours"
                             else f"{rev} ({r['commit'][:12]})")} for r in comparison["rows"]]
     print(_common.format_table(rows, [
@@ -229,6 +233,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--optimistix-frames", type=int, help="frames of the optimistix run (default 4, quick 2)")
     parser.add_argument("--adam-iterations", type=int, default=baselines.ADAM_ITERATIONS)
     parser.add_argument("--no-baselines", action="store_true")
+    parser.add_argument("--no-landmark-offsets", action="store_true",
+                        help="fit this checkout's rows (and ours in --compare) without the learnt landmark offsets "
+                             "(FitConfig.landmark_offsets=False)")
     parser.add_argument("--baseline-start", choices=["staged", "base"], default="staged",
                         help="start of the baselines: the fitter's staged start (default) or problem.base (T-pose)")
     parser.add_argument("--budget-s", type=float, help="start no new fit row after this many seconds")
@@ -292,7 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     # tables
     print()
     print(f"smplx_jax.fit, {dtype}, synthetic sequence of the bundled model (quality-bar corruptions); "
-          f"reference {args.ref_views} views x {args.ref_frames} frames, body+hands+face")
+          f"reference {args.ref_views} views x {args.ref_frames} frames, body+hands+face"
+          + (", landmark offsets off (--no-landmark-offsets)" if args.no_landmark_offsets else ""))
     print(_common.describe_machine(info))
     columns = [("sweep", "sweep", "s"), ("views", "views", "d"), ("frames", "frames", "d"),
                ("parts", "parts_label", "s"), ("windows", "windows", "d"), ("first call s", "first_call_s", ".1f"),
