@@ -349,7 +349,7 @@ def independent_lm(problem, frames: np.ndarray, base: np.ndarray) -> dict[str, A
     dtype = problem.model.dtype
     sequence = problem.sequence_problem(stage, base, problem.betas, np.asarray(frames))
     x0 = problem.start(stage, base, problem.betas, np.asarray(frames)).frames
-    solve = solve_settings(problem.config, stage, cg_iterations=1)
+    solve = solve_settings(problem, stage, cg_iterations=1)
     timing = _common.time_call(lambda: _independent(sequence, jnp.asarray(x0, dtype), settings_=solve), repeats=1)
     first, steady, (x, steps) = timing["first_s"], timing["median_s"], timing["result"]
     goal = objective(problem, base, problem.betas, frames)

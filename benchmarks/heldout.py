@@ -24,7 +24,8 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_DATA = HERE.parent.parent / "shared" / "data" / "pose2sim_demo"
-VARIANTS = {"landmark offsets": {}, "model map only": {"landmark_offsets": False}}
+VARIANTS = {"landmark offsets": {}, "landmark offsets solved inside PCG": {"landmark_offsets_in_pcg": True},
+            "model map only": {"landmark_offsets": False}}
 """FitConfig changes of each variant (the first is the default configuration)."""
 
 
@@ -79,10 +80,10 @@ def main(argv: list[str] | None = None) -> int:
                   f"{table['triangulation'][held]:.2f} px ({int(both.sum())} landmarks; swaps repaired: "
                   f"{swaps or 'none'}; left out: {int(np.asarray(result.rejected).sum())} view-frames; "
                   f"{seconds:.1f} s; load {os.getloadavg()[0]:.2f})", flush=True)
-    print(f"\n  {'method (3 views)':<22}" + "".join(f"{name:>9}" for name in names) + f"{'mean':>9}")
+    print(f"\n  {'method (3 views)':<36}" + "".join(f"{name:>9}" for name in names) + f"{'mean':>9}")
     for method, row in table.items():
         values = [row[name] for name in names]
-        print(f"  {method:<22}" + "".join(f"{v:>9.2f}" for v in values) + f"{np.mean(values):>9.2f}")
+        print(f"  {method:<36}" + "".join(f"{v:>9.2f}" for v in values) + f"{np.mean(values):>9.2f}")
     out = HERE / "results" / "heldout.json"
     out.write_text(json.dumps({"cpu": _common._cpu_model(), "table_px": table}, indent=2) + "\n")
     print(f"wrote {out}")

@@ -297,7 +297,7 @@ def test_sequence_solver_reaches_the_direct_joint_optimum(model, body_sequence):
     base, betas, _ = run_stage(problem, start, problem.base.copy(), problem.shared_start)  # as fit() does
     sequence_problem = problem.sequence_problem(joint, base, betas)
     y0 = problem.start(joint, base, betas)
-    y_ours, stats = solve_sequence(sequence_problem, y0, solve_settings(config, joint))
+    y_ours, stats = solve_sequence(sequence_problem, y0, solve_settings(problem, joint))
     ours = float(sequence_cost(y_ours, sequence_problem))
     start_cost = float(sequence_cost(y0, sequence_problem))
     solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10, linear_solver=lx.Normal(lx.Cholesky()))

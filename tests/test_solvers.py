@@ -116,6 +116,32 @@ def test_damped_step_solves_the_damped_system(num_frames):
     np.testing.assert_allclose(np.concatenate([np.ravel(dx), ds]), expected, atol=1e-7)
 
 
+def test_sweep_step_solves_the_rest_after_the_lead():
+    """damped_step(coupled_shared=1): the frames and s[0] solve the damped system with s[1] held, then s[1] solves
+    its own rows of the damped system given them, so the damped model drops at least as much as with s[1] held."""
+    problem, y = _problem(9)  # the toy's features move s[0] only, as the fit's joints move the betas, not offsets
+    normal = normal_equations(problem.linearise(y), y.frames, problem.smoothing, y.shared.shape[0])
+    damping = 0.3
+    dx, ds = damped_step(normal, jnp.asarray(damping), cg_iterations=60, coupled_shared=1)
+    jac, r, _ = _dense(problem, y)
+    h, g = jac.T @ jac, jac.T @ r
+    damped = h + damping * np.diag(np.maximum(np.diag(h), 1e-6 * np.mean(np.diag(h)[: y.frames.size])))
+    step = np.concatenate([np.ravel(dx), ds])
+    lead, rest = np.arange(h.shape[0] - 1), np.array([h.shape[0] - 1])
+    expected_lead = np.linalg.solve(damped[np.ix_(lead, lead)], -g[lead])
+    np.testing.assert_allclose(step[lead], expected_lead, atol=1e-7, err_msg="frames and s[0] with s[1] held")
+    np.testing.assert_allclose(damped[rest] @ step, -g[rest], atol=1e-7, err_msg="s[1] given the others")
+
+    def model(d):
+        return g @ d + 0.5 * d @ damped @ d
+
+    held = np.concatenate([expected_lead, [0.0]])
+    assert model(step) < model(held) - 1e-9, (model(step), model(held))
+    exact = np.linalg.solve(damped, -g)
+    assert model(exact) <= model(step) + 1e-12  # the coupled step is the model's minimum
+    assert not np.allclose(step, exact, atol=1e-6)  # and the sweep is a different step on this toy
+
+
 def test_solve_matches_optimistix_levenberg_marquardt():
     """The assembled solver reaches a stationary point at least as low as optimistix's stock LM (dense QR steps) on
     the same cost."""

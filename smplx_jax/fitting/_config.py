@@ -103,6 +103,10 @@ class FitConfig:
     points (0-10) are left out: the face mesh places the head, and each offset costs the joint solve three shared
     variables (all 33: joint stage 2.31 s for the reference case, these 22: about 1.9 s, none: 1.38 s; leaving out
     17-22 as well made the held-out views worse, 15.59 px)."""
+    landmark_offsets_in_pcg: bool = False
+    """Solve the offsets with the frames and betas inside each step's conjugate gradients (the exact damped
+    Gauss-Newton step). False: each step solves the frames and betas, then the offsets given them (one block
+    Gauss-Seidel sweep of the same damped system; the PCG iterations then carry 10 shared variables instead of 76)."""
     landmark_offset_sigma_m: float = 0.03
     """sigma of that prior, metres per component: offsets beyond a few centimetres need strong evidence."""
     landmark_offset_prior_weight: float = 1000.0

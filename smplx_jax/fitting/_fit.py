@@ -127,11 +127,15 @@ def blend_windows(results: list[tuple[int, int, np.ndarray]], num_frames: int) -
     return total / weight[:, None]
 
 
-def solve_settings(config: FitConfig, stage: Stage, cg_iterations: int | None = None) -> SolveSettings:
-    """The solver settings of a stage: its step budget, the config's CG iterations (or these), tolerances, damping."""
+def solve_settings(problem: FitProblem, stage: Stage, cg_iterations: int | None = None) -> SolveSettings:
+    """The solver settings of a stage: its step budget, the config's CG iterations (or these), tolerances, damping,
+    and whether the landmark offsets follow the frames and betas in each step (FitConfig.landmark_offsets_in_pcg)."""
+    config = problem.config
+    sweep = stage.solve_shape and problem.solve_offsets and not config.landmark_offsets_in_pcg
     return SolveSettings(iterations=stage.iterations, cg_iterations=config.cg_iterations if cg_iterations is None
                          else cg_iterations, rtol=config.solver_rtol, atol=config.solver_atol,
-                         initial_damping=config.initial_damping)
+                         initial_damping=config.initial_damping,
+                         coupled_shared=problem.model.num_betas if sweep else None)
 
 
 def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.ndarray,
@@ -153,7 +157,7 @@ def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.nda
         sample = np.linspace(0, num_frames - 1, min(config.window, SHAPE_SAMPLE_FRAMES)).round().astype(int)
         sampled = problem.sequence_problem(stage, base, betas, sample)
         sampled = eqx.tree_at(lambda p: p.smoothing, sampled, jax.tree_util.tree_map(jnp.zeros_like, sampled.smoothing))
-        y, _ = solve_sequence(sampled, problem.start(stage, base, betas, sample), solve_settings(config, stage, 1))
+        y, _ = solve_sequence(sampled, problem.start(stage, base, betas, sample), solve_settings(problem, stage, 1))
         betas = np.asarray(y.shared)
         stage = stage.with_fixed_shape()
     results: list[tuple[int, int, np.ndarray]] = []
@@ -166,7 +170,7 @@ def run_stage(problem: FitProblem, stage: Stage, base: np.ndarray, betas: np.nda
         for start, stop in spans:
             frames = slice(start, stop)
             y, st = solve_sequence(whole.select_frames(frames), problem.start(stage, base, betas, frames),
-                                   solve_settings(config, stage))
+                                   solve_settings(problem, stage))
             results.append((start, stop, np.asarray(y.frames)))
             stats.append(st)
             if stage.solve_shape:
@@ -189,7 +193,7 @@ def _solve_spread(problem: FitProblem, stage: Stage, whole: SequenceProblem, bas
     """The windows ``spans`` solved in groups of len(devices), one window per device (the last group padded with
     copies of its last window, whose solutions are dropped); (start, stop, frames) and stats per window."""
     mesh, size, count = window_mesh(devices), spans[0][1] - spans[0][0], len(devices)
-    settings = solve_settings(problem.config, stage)
+    settings = solve_settings(problem, stage)
     results: list[tuple[int, int, np.ndarray]] = []
     stats: list[SolveStats] = []
     for first in range(0, len(spans), count):

@@ -50,6 +50,9 @@ class SequenceDescent(optx.AbstractDescent[SequenceVariables, Any, _DescentState
     """lambda at step size 1."""
     budget: int | None = eqx.field(static=True, default=None)
     """optimistix's ``max_steps``: the last step's trial point is skipped (module docstring); None computes it."""
+    coupled_shared: int | None = eqx.field(static=True, default=None)
+    """Shared variables solved with the frames by PCG (the leading ones; the rest in one sweep after them, see
+    :func:`~smplx_jax.solvers._normal.damped_step`); None: all."""
 
     def init(self, y: SequenceVariables, f_info_struct) -> _DescentState:
         del f_info_struct
@@ -68,5 +71,5 @@ class SequenceDescent(optx.AbstractDescent[SequenceVariables, Any, _DescentState
         damping = self.damping_scale / jnp.maximum(step_size, 1e-30)
         dx, ds = jax.lax.cond(state.final,
                               lambda: (jnp.zeros_like(state.normal.gradient_x), jnp.zeros_like(state.normal.gradient_s)),
-                              lambda: damped_step(state.normal, damping, self.cg_iterations))
+                              lambda: damped_step(state.normal, damping, self.cg_iterations, self.coupled_shared))
         return SequenceVariables(dx, ds), cast(optx.RESULTS, optx.RESULTS.successful)  # an Enumeration item

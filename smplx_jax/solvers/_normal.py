@@ -136,9 +136,17 @@ def _dot(ux, us, vx, vs):
     return jnp.sum(ux * vx) + jnp.sum(us * vs)
 
 
-def damped_step(normal: NormalEquations, damping: Float[Array, ""], cg_iterations: int
-                ) -> tuple[Float[Array, "F P"], Float[Array, "S"]]:
-    """Solve (H + damping D) d = -grad by preconditioned conjugate gradients (module docstring); returns d."""
+def damped_step(normal: NormalEquations, damping: Float[Array, ""], cg_iterations: int,
+                coupled_shared: int | None = None) -> tuple[Float[Array, "F P"], Float[Array, "S"]]:
+    """Solve (H + damping D) d = -grad by preconditioned conjugate gradients (module docstring); returns d.
+
+    ``coupled_shared`` = T < S: only the leading T shared variables are solved with the frames; the others (which the
+    features must not move: their feature columns are not read) follow in one block Gauss-Seidel sweep, d_rest = -(H_rr + damping D_rr)^-1 (grad_r +
+    H_r,x d_x + H_r,t d_t). The step then lowers the damped Gauss-Newton model at least as much as the frames' and
+    leading variables' step alone, and the PCG iterations carry T shared variables instead of S."""
+    num_s = normal.gradient_s.shape[0]
+    if coupled_shared is not None and coupled_shared < num_s:
+        return _sweep_rest(normal, damping, cg_iterations, coupled_shared)
     diag_x = jnp.diagonal(normal.preconditioner_x, axis1=-2, axis2=-1)
     diag_s = jnp.diagonal(normal.preconditioner_s)
     floor = MIN_DIAGONAL * (jnp.mean(diag_x) + 1e-12)
@@ -155,7 +163,6 @@ def damped_step(normal: NormalEquations, damping: Float[Array, ""], cg_iteration
     eye = jnp.broadcast_to(jnp.eye(chol_x.shape[-1], dtype=chol_x.dtype), chol_x.shape)
     chol_inverse = jax.scipy.linalg.solve_triangular(chol_x, eye, lower=True)
     inverse_x = jnp.einsum("frp,frq->fpq", chol_inverse, chol_inverse)
-    num_s = normal.gradient_s.shape[0]
     if num_s:
         w_shared = inverse_x @ normal.coupling  # (F, P, S): (A_f + D)^-1 B_f
         schur = normal.preconditioner_s + jnp.diag(damp_s) - jnp.einsum("fps,fpt->st", normal.coupling, w_shared)
@@ -187,3 +194,24 @@ def damped_step(normal: NormalEquations, damping: Float[Array, ""], cg_iteration
     iterations = cg_iterations if normal.coupled else 1
     dx, ds, *_ = jax.lax.fori_loop(0, iterations, body, state)
     return dx, ds
+
+
+def _sweep_rest(normal: NormalEquations, damping: Float[Array, ""], cg_iterations: int, t: int
+                ) -> tuple[Float[Array, "F P"], Float[Array, "S"]]:
+    """:func:`damped_step` with the shared variables after the leading ``t`` solved after the rest (its docstring)."""
+    # the features (the joints) must not move the rest: their columns there, if any, are not used
+    lead = NormalEquations(frame_blocks=normal.frame_blocks, coupling=normal.coupling[..., :t],
+                           shared_block=normal.shared_block[:t, :t], gradient_x=normal.gradient_x,
+                           gradient_s=normal.gradient_s[:t], features_x=normal.features_x,
+                           features_s=normal.features_s[..., :t], preconditioner_x=normal.preconditioner_x,
+                           preconditioner_s=normal.preconditioner_s[:t, :t], smoothing=normal.smoothing)
+    dx, dt = damped_step(lead, damping, cg_iterations)
+    # the same damping diagonal as the whole system's (floored relative to the frames' mean diagonal)
+    diag_x = jnp.diagonal(normal.preconditioner_x, axis1=-2, axis2=-1)
+    floor = MIN_DIAGONAL * (jnp.mean(diag_x) + 1e-12)
+    block = normal.preconditioner_s[t:, t:]
+    damped = block + jnp.diag(damping * jnp.maximum(jnp.diagonal(block), floor))
+    rhs = -(normal.gradient_s[t:] + jnp.einsum("fps,fp->s", normal.coupling[..., t:], dx)
+            + normal.shared_block[t:, :t] @ dt)
+    rest = jax.scipy.linalg.cho_solve((jnp.linalg.cholesky(damped), True), rhs)
+    return dx, jnp.concatenate([dt, rest])

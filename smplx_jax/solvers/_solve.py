@@ -51,6 +51,9 @@ class SolveSettings:
     """optimistix's absolute tolerance (see ``rtol``)."""
     initial_damping: float = 1e-3
     """Marquardt damping lambda (relative to diag H) of the first step."""
+    coupled_shared: int | None = None
+    """Shared variables solved with the frames in each step (the leading ones; the rest follow in one block
+    Gauss-Seidel sweep); None: all of them."""
 
 
 class SolveStats(eqx.Module):
@@ -84,7 +87,8 @@ def solve_sequence(problem: SequenceProblem, y0: SequenceVariables, settings: So
     solver = SequenceLevenbergMarquardt(
         rtol=settings.rtol, atol=settings.atol, norm=optx.max_norm,
         descent=SequenceDescent(problem, cg_iterations=settings.cg_iterations,
-                                damping_scale=settings.initial_damping, budget=settings.iterations + 1),
+                                damping_scale=settings.initial_damping, budget=settings.iterations + 1,
+                                coupled_shared=settings.coupled_shared),
         search=NielsenSearch(), verbose=_quiet)
     solution: optx.Solution = optx.least_squares(sequence_residuals, solver, y0, args=problem, max_steps=settings.iterations + 1,
                                   throw=False)
