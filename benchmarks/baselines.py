@@ -108,13 +108,24 @@ def joint_stage(problem):
     return problem.stage("joint")
 
 
-def objective(problem, base: np.ndarray, betas: np.ndarray, frames: np.ndarray | None = None) -> FrameObjective:
+def shared_of(problem, betas: np.ndarray, offsets: np.ndarray | None = None) -> np.ndarray:
+    """The shared vector the joint stage's functions take: the betas, then the landmark offsets (L, 3) when the fit
+    learns them (the problem's start offsets by default: the baselines hold them there, as they hold the betas)."""
+    if not problem.solve_offsets:
+        return np.asarray(betas)
+    return np.concatenate([np.asarray(betas), np.ravel(problem.offsets if offsets is None else offsets)])
+
+
+def objective(problem, base: np.ndarray, betas: np.ndarray, frames: np.ndarray | None = None,
+              offsets: np.ndarray | None = None) -> FrameObjective:
     """The joint stage's per-frame objective at per-frame vectors ``base`` (F, N, every frame of the problem), over
-    ``frames`` (default all), with the betas fixed at ``betas``."""
+    ``frames`` (default all), with the betas fixed at ``betas`` (and the landmark offsets at ``offsets``, see
+    :func:`shared_of`)."""
     stage = joint_stage(problem)
     frames = np.arange(problem.num_frames) if frames is None else np.asarray(frames)
-    sequence = problem.sequence_problem(stage, base, betas, frames)
-    start = problem.start(stage, base, betas, frames)
+    shared = shared_of(problem, betas, offsets)
+    sequence = problem.sequence_problem(stage, base, shared, frames)
+    start = problem.start(stage, base, shared, frames)
     return FrameObjective(sequence=sequence, x0=np.asarray(start.frames, np.float64), shared=start.shared,
                           frames=frames, free=np.asarray(stage.free(problem.layout)), base=np.asarray(base))
 
@@ -142,7 +153,7 @@ def full_variables(goal: FrameObjective, x: np.ndarray) -> np.ndarray:
 
 def joints_of(problem, base: np.ndarray, betas: np.ndarray) -> np.ndarray:
     """(F', 127, 3) model joints of per-frame vectors ``base`` (F', N, any frames) with shape ``betas``."""
-    constants = problem.constants(joint_stage(problem), betas)
+    constants = problem.constants(joint_stage(problem), shared_of(problem, betas))
     dtype = problem.model.dtype
     _, joints = posed_keypoints(constants["frame"], problem.layout, jnp.asarray(base, dtype),
                                 jnp.asarray(betas, dtype))
@@ -161,11 +172,12 @@ def _frame_costs(frame_fn, x, s, data, constants):
     return 0.5 * jnp.sum(rows**2, axis=-1)
 
 
-def frame_costs(problem, base: np.ndarray, betas: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
+def frame_costs(problem, base: np.ndarray, betas: np.ndarray, frames: np.ndarray | None = None,
+                offsets: np.ndarray | None = None) -> np.ndarray:
     """(F',) per-frame objective 0.5 |r_f|^2 (the joint stage's frame function: data + priors, no temporal term) of
     ``frames`` (default all) at per-frame vectors ``base`` (F, N) with ``betas``: what the baselines minimise,
     evaluated the same way for every method."""
-    goal = objective(problem, base, betas, frames)
+    goal = objective(problem, base, betas, frames, offsets)
     dtype = problem.model.dtype
     return np.asarray(_frame_costs(goal.sequence.frame, jnp.asarray(goal.x0, dtype), goal.shared,
                                    goal.sequence.data, goal.sequence.constants))
@@ -347,8 +359,8 @@ def independent_lm(problem, frames: np.ndarray, base: np.ndarray) -> dict[str, A
     """
     stage = fixed_shape_stage(problem)
     dtype = problem.model.dtype
-    sequence = problem.sequence_problem(stage, base, problem.betas, np.asarray(frames))
-    x0 = problem.start(stage, base, problem.betas, np.asarray(frames)).frames
+    sequence = problem.sequence_problem(stage, base, shared_of(problem, problem.betas), np.asarray(frames))
+    x0 = problem.start(stage, base, shared_of(problem, problem.betas), np.asarray(frames)).frames
     solve = solve_settings(problem, stage, cg_iterations=1)
     timing = _common.time_call(lambda: _independent(sequence, jnp.asarray(x0, dtype), settings_=solve), repeats=1)
     first, steady, (x, steps) = timing["first_s"], timing["median_s"], timing["result"]

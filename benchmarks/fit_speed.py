@@ -130,7 +130,8 @@ def run_baselines(model, sequence, fit_result, args) -> tuple[list[dict], float]
 
     ours_base = problem.layout.pack({k: np.asarray(getattr(fit_result.params, k)) for k, _ in problem.layout.fields},
                                     (num,))
-    ours_cost = baselines.frame_costs(problem, ours_base, fit_result.betas)
+    ours_cost = baselines.frame_costs(problem, ours_base, fit_result.betas,
+                                      offsets=fit_result.landmark_offsets[problem.offset_landmarks])
     base = problem.base
     if args.baseline_start == "staged":
         base, staged_s = baselines.staged_start(problem)

@@ -96,12 +96,13 @@ class FitConfig:
     disagreement with the other views (``fitting._start.detect_other_subject``; three or more views)."""
     landmark_offsets: bool = True
     """Learn where the detector's body landmarks sit on this person (MoSh-style): one 3D offset per fitted body
-    landmark, in the frame of the joint it is attached to, shared by all frames like the betas and solved with them
-    in the joint stage (through the same Schur complement), with a Gaussian prior toward the model map."""
+    landmark, in the frame of the joint it is attached to, shared by all frames like the betas and solved in the
+    joint stage (see ``landmark_offsets_in_pcg``), with a Gaussian prior toward the model map."""
     landmark_offset_landmarks: tuple[int, ...] = tuple(range(11, 33))
     """MediaPipe body landmarks that get an offset: shoulders to toes, the hand points (17-22) included. The face
     points (0-10) are left out: the face mesh places the head, and each offset costs the joint solve three shared
-    variables (all 33: joint stage 2.31 s for the reference case, these 22: about 1.9 s, none: 1.38 s; leaving out
+    variables (solved inside the PCG, all 33: joint stage 2.31 s for the reference case, these 22: about 1.9 s, none:
+    1.38 s; after it, see ``landmark_offsets_in_pcg``, 22 cost about as much as none; leaving out
     17-22 as well made the held-out views worse, 15.59 px)."""
     landmark_offsets_in_pcg: bool = False
     """Solve the offsets with the frames and betas inside each step's conjugate gradients (the exact damped
