@@ -71,9 +71,22 @@ CONSENSUS_BATCH_ELEMENTS = 4_000_000
 """Points are judged in chunks of about this many (pair x view-set x point) entries (bounded memory)."""
 
 
+ALL_PAIRS_MAX_VIEWS = 8
+"""Up to this many views the consensus tries every pair of views as a candidate (28 pairs for 8 views) ..."""
+PAIR_NEIGHBOURS = 3
+"""... with more, each view is paired with the next PAIR_NEIGHBOURS views in the calibration's order (cyclically):
+C x 3 pairs instead of C (C - 1) / 2, so the consensus grows as C^2 rather than C^3 (16 views: 48 pairs, not 120).
+Every candidate is still judged by every view, and a point that none of these pairs sees falls back to all views."""
+
+
 def _pairs(num_cameras: int) -> np.ndarray:
-    """(P, 2) every pair of views."""
-    return np.array([(i, j) for i in range(num_cameras) for j in range(i + 1, num_cameras)], np.int64).reshape(-1, 2)
+    """(P, 2) the pairs of views whose two-view triangulations are the consensus's candidates (i < j)."""
+    if num_cameras <= ALL_PAIRS_MAX_VIEWS:
+        pairs = {(i, j) for i in range(num_cameras) for j in range(i + 1, num_cameras)}
+    else:
+        pairs = {(min(i, (i + d) % num_cameras), max(i, (i + d) % num_cameras))
+                 for i in range(num_cameras) for d in range(1, PAIR_NEIGHBOURS + 1)}
+    return np.array(sorted(pairs), np.int64).reshape(-1, 2)
 
 
 def _consensus_chunk(cameras, pixels, confidence, grams, keep) -> np.ndarray:
