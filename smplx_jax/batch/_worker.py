@@ -9,8 +9,6 @@ what a session's last attempt left (:func:`remove_partial`). So OUT/<session>/ o
 from __future__ import annotations
 
 import os
-import re
-import secrets
 import shutil
 import socket
 import time
@@ -19,23 +17,18 @@ from pathlib import Path
 
 from smplx_jax.batch._manifest import DONE, FAILED, Record, now
 from smplx_jax.batch._sessions import Session
-from smplx_jax.io import TEMP_PREFIX
+from smplx_jax.io import temporary_path, temporary_target
 
 Job = Callable[[Session, Path], dict]
 """``job(session, folder) -> {"quality": str | None, "seconds": {...}}``: processes one session and writes its
 outputs into ``folder`` (an empty temporary folder). Raising fails the session with the exception's first line."""
-
-def _temporary_pattern(leaf: str) -> re.Pattern:
-    return re.compile(re.escape(TEMP_PREFIX) + r"\d+\.[0-9a-f]+\." + re.escape(leaf) + "$")
-
 
 def partial_folders(out: Path, session: str) -> list[Path]:
     """Temporary folders of ``session`` under ``out`` left by attempts that did not finish."""
     final = Path(out) / session
     if not final.parent.is_dir():
         return []
-    pattern = _temporary_pattern(final.name)
-    return sorted(p for p in final.parent.iterdir() if p.is_dir() and pattern.match(p.name))
+    return sorted(p for p in final.parent.iterdir() if p.is_dir() and temporary_target(p) == final.name)
 
 
 def remove_partial(out: Path, session: str) -> int:
@@ -68,7 +61,7 @@ def run_session(job: Job, session: Session, out: Path, cache_dir: str | None = N
     final = Path(out) / session.name
     final.parent.mkdir(parents=True, exist_ok=True)
     attempts = 1 + remove_partial(out, session.name)  # a dead attempt leaves its temporary folder
-    temp = final.parent / f"{TEMP_PREFIX}{os.getpid()}.{secrets.token_hex(4)}.{final.name}"
+    temp = temporary_path(final.parent, final.name)
     temp.mkdir()
     try:
         info = job(session, temp)
@@ -91,7 +84,7 @@ def _replace_folder(temp: Path, final: Path) -> None:
     """Rename ``temp`` to ``final``; an existing ``final`` (an earlier run's) is moved aside first and deleted."""
     old = None
     if final.exists():
-        old = final.parent / f"{TEMP_PREFIX}{os.getpid()}.{secrets.token_hex(4)}.old.{final.name}"
+        old = temporary_path(final.parent, f"old.{final.name}")
         os.replace(final, old)
     os.replace(temp, final)
     if old is not None:

@@ -76,11 +76,9 @@ def check_out_file(path: Path, option: str) -> None:
 def _probe_write(folder: Path) -> None:
     """Create and delete an empty file in ``folder`` (OSError when that is refused). It is named like
     `atomic_write`'s temporary files, so a run killed right here leaves nothing that the next write keeps."""
-    import secrets
+    from smplx_jax.io import temporary_path
 
-    from smplx_jax.io._atomic import TEMP_PREFIX
-
-    probe = folder / f"{TEMP_PREFIX}{os.getpid()}.{secrets.token_hex(4)}.write-check"
+    probe = temporary_path(folder, "write-check")
     os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
     os.unlink(probe)
 

@@ -5,7 +5,7 @@ because ``load_keypoints`` returns it.
 """
 
 from smplx_jax.io._animated_glb import save_animated_glb
-from smplx_jax.io._atomic import TEMP_PREFIX, atomic_write
+from smplx_jax.io._atomic import TEMP_PREFIX, atomic_write, temporary_path, temporary_target
 from smplx_jax.io._bvh import save_bvh
 from smplx_jax.io._calibration import load_cameras, save_cameras
 from smplx_jax.io._fit_exports import (load_fit_model, save_fit_bvh, save_fit_glb, save_fit_joints_trc,
@@ -21,6 +21,8 @@ __all__ = [
     "Keypoints",
     "TEMP_PREFIX",
     "atomic_write",
+    "temporary_path",
+    "temporary_target",
     "check_image_sizes",
     "full_pose",
     "load_cameras",

@@ -29,6 +29,18 @@ def is_temporary(path) -> bool:
     return _TEMP_NAME.match(Path(path).name) is not None
 
 
+def temporary_path(folder, name: str) -> Path:
+    """A new temporary name in `folder` for the final name `name` (the layout of the module docstring); the file or
+    folder is not created."""
+    return Path(folder) / f"{TEMP_PREFIX}{os.getpid()}.{secrets.token_hex(4)}.{name}"
+
+
+def temporary_target(path) -> str | None:
+    """The final name that the temporary name `path` stands for (None when it is not one)."""
+    match = _TEMP_NAME.match(Path(path).name)
+    return None if match is None else Path(path).name[match.end():]
+
+
 def _process_runs(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -80,7 +92,7 @@ def atomic_write(path):
         yield path
         return
     remove_stale_temporaries(folder)
-    temp = folder / f"{TEMP_PREFIX}{os.getpid()}.{secrets.token_hex(4)}.{path.name}"
+    temp = temporary_path(folder, path.name)
     descriptor = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask applies, as for open()
     os.close(descriptor)
     try:
