@@ -31,7 +31,7 @@ from pathlib import Path
 from smplx_jax._progress import Progress
 from smplx_jax.batch._manifest import DONE, FAILED, Record, now, read_manifest, write_manifest
 from smplx_jax.batch._sessions import Session
-from smplx_jax.batch._worker import Job, remove_partial, run_session
+from smplx_jax.batch._worker import Job, error_line, remove_partial, run_session
 
 ENGINES = ("auto", "ray", "local")
 """``auto``: Ray where it is installed, else the local pool."""
@@ -174,9 +174,7 @@ def _run_on_ray(sessions: list[Session], job: Job, out: Path, record: Callable[[
                 try:
                     result = ray.get(ref)
                 except RayError as error:  # the worker died on every attempt (or the cluster lost the task)
-                    text = str(error).strip().splitlines()
-                    result = _died(session, out, 1 + MAX_RETRIES,
-                                   f"{type(error).__name__}: {text[0] if text else ''}".rstrip(": "))
+                    result = _died(session, out, 1 + MAX_RETRIES, error_line(error))
                 record(result)
     finally:
         if started:

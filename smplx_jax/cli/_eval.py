@@ -38,13 +38,6 @@ def _load_arrays(path: Path, role: str) -> dict:
     return arrays
 
 
-def check_json_path(path: Path) -> None:
-    """Before any work: `--json` must name a file in an existing, writable folder."""
-    from smplx_jax.cli._pipeline import check_out_file
-
-    check_out_file(path, "--json")
-
-
 def _fit_vertices(args: argparse.Namespace, fit: dict, gt: dict):
     """The fit's vertices: stored ones, or the fit's parameters posed with the model when the ground truth has
     vertices (None when neither is possible)."""
@@ -80,12 +73,11 @@ def run(args: argparse.Namespace) -> int:
 
     from smplx_jax.evaluation import check_finite, evaluate, format_table, ground_truth_in_metres
 
-    if args.json is not None:
-        check_json_path(args.json)
-    if args.plot is not None:
-        from smplx_jax.cli._pipeline import check_out_file
+    from smplx_jax.cli._pipeline import check_out_file
 
-        check_out_file(args.plot, "--plot")
+    for path, option in ((args.json, "--json"), (args.plot, "--plot")):  # before any work
+        if path is not None:
+            check_out_file(path, option)
     fit = _load_arrays(args.fit, "fit")
     gt = _load_arrays(args.gt, "ground-truth")
     for key in ("joints", "vertices"):

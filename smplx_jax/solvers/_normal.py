@@ -132,6 +132,11 @@ def normal_equations(lin: Linearisation, frames: Float[Array, "F P"], smoothing:
                            smoothing=smoothing)
 
 
+def _damping_floor(normal: NormalEquations) -> Float[Array, ""]:
+    """The floor of the damping diagonal: MIN_DIAGONAL times the mean of the frames' diagonal."""
+    return MIN_DIAGONAL * (jnp.mean(jnp.diagonal(normal.preconditioner_x, axis1=-2, axis2=-1)) + 1e-12)
+
+
 def _dot(ux, us, vx, vs):
     return jnp.sum(ux * vx) + jnp.sum(us * vs)
 
@@ -141,15 +146,16 @@ def damped_step(normal: NormalEquations, damping: Float[Array, ""], cg_iteration
     """Solve (H + damping D) d = -grad by preconditioned conjugate gradients (module docstring); returns d.
 
     ``coupled_shared`` = T < S: only the leading T shared variables are solved with the frames; the others (which the
-    features must not move: their feature columns are not read) follow in one block Gauss-Seidel sweep, d_rest = -(H_rr + damping D_rr)^-1 (grad_r +
-    H_r,x d_x + H_r,t d_t). The step then lowers the damped Gauss-Newton model at least as much as the frames' and
-    leading variables' step alone, and the PCG iterations carry T shared variables instead of S."""
+    features must not move: their feature columns are not read) follow in one block Gauss-Seidel sweep,
+    d_rest = -(H_rr + damping D_rr)^-1 (grad_r + H_r,x d_x + H_r,t d_t). The step then lowers the damped Gauss-Newton
+    model at least as much as the frames' and leading variables' step alone, and the PCG iterations carry T shared
+    variables instead of S."""
     num_s = normal.gradient_s.shape[0]
     if coupled_shared is not None and coupled_shared < num_s:
         return _sweep_rest(normal, damping, cg_iterations, coupled_shared)
     diag_x = jnp.diagonal(normal.preconditioner_x, axis1=-2, axis2=-1)
     diag_s = jnp.diagonal(normal.preconditioner_s)
-    floor = MIN_DIAGONAL * (jnp.mean(diag_x) + 1e-12)
+    floor = _damping_floor(normal)
     damp_x = damping * jnp.maximum(diag_x, floor)
     damp_s = damping * jnp.maximum(diag_s, floor)
 
@@ -198,7 +204,8 @@ def damped_step(normal: NormalEquations, damping: Float[Array, ""], cg_iteration
 
 def _sweep_rest(normal: NormalEquations, damping: Float[Array, ""], cg_iterations: int, t: int
                 ) -> tuple[Float[Array, "F P"], Float[Array, "S"]]:
-    """:func:`damped_step` with the shared variables after the leading ``t`` solved after the rest (its docstring)."""
+    """:func:`damped_step` with only the leading ``t`` shared variables in the PCG and the others swept after
+    (its docstring)."""
     # the features (the joints) must not move the rest: their columns there, if any, are not used
     lead = NormalEquations(frame_blocks=normal.frame_blocks, coupling=normal.coupling[..., :t],
                            shared_block=normal.shared_block[:t, :t], gradient_x=normal.gradient_x,
@@ -206,11 +213,8 @@ def _sweep_rest(normal: NormalEquations, damping: Float[Array, ""], cg_iteration
                            features_s=normal.features_s[..., :t], preconditioner_x=normal.preconditioner_x,
                            preconditioner_s=normal.preconditioner_s[:t, :t], smoothing=normal.smoothing)
     dx, dt = damped_step(lead, damping, cg_iterations)
-    # the same damping diagonal as the whole system's (floored relative to the frames' mean diagonal)
-    diag_x = jnp.diagonal(normal.preconditioner_x, axis1=-2, axis2=-1)
-    floor = MIN_DIAGONAL * (jnp.mean(diag_x) + 1e-12)
-    block = normal.preconditioner_s[t:, t:]
-    damped = block + jnp.diag(damping * jnp.maximum(jnp.diagonal(block), floor))
+    block = normal.preconditioner_s[t:, t:]  # damped as in the whole system
+    damped = block + jnp.diag(damping * jnp.maximum(jnp.diagonal(block), _damping_floor(normal)))
     rhs = -(normal.gradient_s[t:] + jnp.einsum("fps,fp->s", normal.coupling[..., t:], dx)
             + normal.shared_block[t:, :t] @ dt)
     rest = jax.scipy.linalg.cho_solve((jnp.linalg.cholesky(damped), True), rhs)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -143,13 +144,10 @@ def plot_joint_errors(errors_mm: np.ndarray, names: Sequence[str], *, title: str
     errors_mm = np.asarray(errors_mm, np.float64)
     if errors_mm.ndim != 2 or errors_mm.shape[1] != len(names):
         raise ValueError(f"errors_mm: shape {errors_mm.shape} found, expected (F, {len(names)})")
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean = np.nanmean(errors_mm, axis=0)
-            low, high = np.nanpercentile(errors_mm, [10, 90], axis=0)
+    with np.errstate(all="ignore"), warnings.catch_warnings():  # joints without ground truth are all NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean = np.nanmean(errors_mm, axis=0)
+        low, high = np.nanpercentile(errors_mm, [10, 90], axis=0)
     index = np.arange(len(names))
     figure, ax = plt.subplots(figsize=(FIGURE_WIDTH_IN, 3.8))
     ax.bar(index, mean, color="tab:blue", yerr=np.stack([mean - low, high - mean]), capsize=1.5,
