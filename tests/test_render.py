@@ -383,3 +383,115 @@ def test_small_circles_are_set_by_indexing():
     assert changed.sum() == 5 + 4 + 1
     # (10, 10) whole; (0, 5) loses its left arm; (159.4, 119.6) rounds to (159, 120), below the image: only its arm
     # (159, 119) lands inside.
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Lights, vertex colours and backgrounds (synthetic scenes for the real detector)
+
+GREY_TOLERANCE = 1.5  # grey levels: uint8 truncation of the shaded value
+
+
+def _quad(center, half: float, normal_towards) -> tuple[np.ndarray, np.ndarray]:
+    """A flat square of half-size `half` around `center`, facing `normal_towards` (a point), two triangles wound so
+    that their normal points at it: every vertex normal equals the face normal, so shading is uniform."""
+    center = np.asarray(center, dtype=np.float64)
+    normal = np.asarray(normal_towards, dtype=np.float64) - center
+    normal /= np.linalg.norm(normal)
+    u = np.cross(normal, [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    vertices = center + half * np.array([-u - v, u - v, u + v, -u + v])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    if np.cross(vertices[1] - vertices[0], vertices[2] - vertices[0]) @ normal < 0:
+        faces = faces[:, ::-1]
+    return vertices, faces
+
+
+@pytest.mark.parametrize("angle, intensity, ambient", [(0.0, 1.0, 0.25), (1.0, 1.0, 0.25), (0.6, 0.5, 0.1),
+                                                       (2.0, 1.0, 0.3), (np.pi, 0.8, 0.2)])
+def test_directional_light_follows_lambert(angle, intensity, ambient):
+    from smplx_jax.viz import Light
+
+    vertices, faces = _quad([0.0, 0.0, 4.0], 0.5, [0.0, 0.0, 0.0])  # facing the camera: normal -z
+    # The light travels along +z turned by `angle` about y: towards-light . normal = cos(angle).
+    light = Light(direction=(np.sin(angle), 0.0, np.cos(angle)), intensity=intensity, ambient=ambient)
+    image = render_mesh(_background(), vertices, faces, K, NO_DIST, IDENTITY, np.zeros(3), color=(200, 200, 200),
+                        alpha=1.0, light=light)
+    expected = 200 * (ambient + (1 - ambient) * intensity * max(0.0, np.cos(angle)))
+    assert abs(float(image[60, 80, 0]) - expected) <= GREY_TOLERANCE, (image[60, 80], expected)
+
+
+def test_directional_light_stays_in_the_world_when_the_camera_moves():
+    from smplx_jax.viz import Light
+
+    target = np.array([0.0, 0.0, 4.0])
+    vertices, faces = _quad(target, 0.4, [0.0, 0.0, 0.0])
+    light = Light(direction=(0.3, -0.2, 1.0))
+    values, default = [], []
+    for yaw in (0.0, 0.35):  # the camera turns and moves on a circle about the quad, still seeing its front
+        R = cv2.Rodrigues(np.array([0.0, yaw, 0.0]))[0].T  # world -> camera
+        centre = target - 4.0 * (R.T @ [0.0, 0.0, 1.0])
+        t = -R @ centre
+        pixel = project_vertices(target[None], K, NO_DIST, R, t)[0][0].round().astype(int)
+        for out, kwargs in ((values, {"light": light}), (default, {})):
+            image = render_mesh(_background(), vertices, faces, K, NO_DIST, R, t, color=(255, 255, 255), alpha=1.0,
+                                **kwargs)
+            out.append(float(image[pixel[1], pixel[0], 0]))
+    assert abs(values[0] - values[1]) <= GREY_TOLERANCE  # a world light: the surface keeps its brightness
+    assert default[0] - default[1] > 5  # the camera's own light: turned away, the quad darkens
+
+
+def test_vertex_colors_are_interpolated_and_shaded():
+    vertices, faces = _quad([0.0, 0.0, 4.0], 0.5, [0.0, 0.0, 0.0])
+    colors = np.array([[255.0, 0.0, 0.0], [0.0, 255.0, 0.0], [0.0, 255.0, 0.0], [255.0, 0.0, 0.0]])  # by u
+    image = render_mesh(_background(), vertices, faces, K, NO_DIST, IDENTITY, np.zeros(3), alpha=1.0,
+                        vertex_colors=colors)
+    pixels, _ = project_vertices(vertices, K, NO_DIST, IDENTITY, np.zeros(3))
+    blue_side = pixels[[0, 3]].mean(0)  # the edge of vertices 0 and 3, pulled a few pixels inside
+    green_side = pixels[[1, 2]].mean(0)
+    inner_blue = np.round(blue_side + 0.1 * (green_side - blue_side)).astype(int)
+    inner_green = np.round(green_side + 0.1 * (blue_side - green_side)).astype(int)
+    b = image[inner_blue[1], inner_blue[0]].astype(int)
+    g = image[inner_green[1], inner_green[0]].astype(int)
+    assert b[0] > 200 and b[1] < 50 and g[1] > 200 and g[0] < 50
+    middle = image[60, 80].astype(int)  # half way: an even mix, fully lit (the quad faces the camera's light)
+    assert abs(middle[0] - 127.5) < 6 and abs(middle[1] - 127.5) < 6 and middle[2] == 0
+
+
+def test_light_and_color_errors():
+    from smplx_jax.viz import Light, lambert_intensity
+
+    vertices, faces = _quad([0.0, 0.0, 4.0], 0.5, [0.0, 0.0, 0.0])
+    args = (_background(), vertices, faces, K, NO_DIST, IDENTITY, np.zeros(3))
+    with pytest.raises(ValueError, match=r"vertex_colors have shape \(3, 3\), expected \(4, 3\)"):
+        render_mesh(*args, vertex_colors=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="light direction is .* expected a non-zero vector"):
+        render_mesh(*args, light=Light(direction=(0.0, 0.0, 0.0)))
+    with pytest.raises(ValueError, match="intensity is -1.0, expected a value >= 0"):
+        lambert_intensity(np.eye(3), np.eye(3), intensity=-1.0)
+    with pytest.raises(ValueError, match=r"ambient is 1.5, expected a value in \[0, 1\]"):
+        lambert_intensity(np.eye(3), np.eye(3), ambient=1.5)
+
+
+def test_noise_background_is_seeded_and_cluttered():
+    from smplx_jax.viz import noise_background
+
+    size = (480, 640)
+    first = noise_background(size, seed=3, base=(100, 120, 140), contrast=50.0)
+    assert first.shape == (480, 640, 3) and first.dtype == np.uint8
+    np.testing.assert_array_equal(first, noise_background(size, seed=3, base=(100, 120, 140), contrast=50.0))
+    assert (first != noise_background(size, seed=4, base=(100, 120, 140), contrast=50.0)).mean() > 0.9
+    # Around the base colour: the coarsest layer has about 35 cells of standard deviation 50 / sqrt(3), so its mean
+    # wanders by about 5 grey levels; 20 is four of those.
+    np.testing.assert_allclose(first.reshape(-1, 3).mean(0), (100, 120, 140), atol=20)
+    assert 20 < first.astype(float).std() < 80
+    # Structure at a fine scale (neighbouring pixels differ) and a coarse one (distant blocks differ).
+    assert np.abs(np.diff(first.astype(float), axis=1)).mean() > 0.5
+    blocks = first.astype(float).reshape(2, 240, 2, 320, 3).mean(axis=(1, 3))
+    assert np.ptp(blocks) > 3
+    plain = noise_background((10, 12), contrast=0.0, base=(7, 8, 9))
+    assert (plain == np.array([7, 8, 9], np.uint8)).all()
+    with pytest.raises(ValueError, match=r"shape is \(0, 5\), expected positive"):
+        noise_background((0, 5))
+    with pytest.raises(ValueError, match="contrast is -1.0"):
+        noise_background((5, 5), contrast=-1.0)

@@ -17,7 +17,10 @@ from smplx_jax.viz._overlay import (
 from smplx_jax.viz._plots import StageCost, plot_fit_report, plot_joint_errors
 from smplx_jax.viz._render import (
     Fragments,
+    Light,
     draw_keypoints,
+    lambert_intensity,
+    noise_background,
     project_vertices,
     put_label,
     rasterize,
@@ -31,6 +34,7 @@ from smplx_jax.viz._viewer import FitViewer, ViewerScene, detection_rays, start_
 __all__ = [
     "FitViewer",
     "Fragments",
+    "Light",
     "OverlayFrame",
     "OverlayStyle",
     "StageCost",
@@ -42,6 +46,8 @@ __all__ = [
     "draw_overlay",
     "draw_overlays",
     "grid_columns",
+    "lambert_intensity",
+    "noise_background",
     "plot_fit_report",
     "plot_joint_errors",
     "project_vertices",

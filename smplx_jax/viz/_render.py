@@ -3,7 +3,9 @@
 No OpenGL: triangles are projected with `cv2.projectPoints` (so lens distortion is applied at the vertices), every
 pixel centre inside a triangle's bounding box is tested with edge functions in one vectorised pass, and the nearest
 triangle per pixel wins (a numpy z-buffer, `np.minimum.at`). Shading is Lambertian with the light at the camera
-centre, interpolated from per-vertex normals with perspective-correct barycentric weights.
+centre, interpolated from per-vertex normals with perspective-correct barycentric weights; or, given a `Light`,
+from a fixed world direction with its own intensity and ambient share, over per-vertex colours if given
+(`lambert_intensity`). `noise_background` draws a seeded cluttered backdrop for synthetic scenes.
 
 Pixel convention: OpenCV's, the centre of pixel (u, v) is at integer coordinates (u, v).
 """
@@ -110,6 +112,72 @@ def mesh_normals(vertices: np.ndarray, faces: np.ndarray) -> MeshNormals:
     faces = np.asarray(faces, dtype=np.int64)
     tri = vertices[faces]
     return MeshNormals(vertex_normals(vertices, faces), np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+
+
+@dataclass(frozen=True)
+class Light:
+    """A directional light for `render_mesh` (the default, without one, is a light at the camera centre).
+
+    Attributes:
+        direction: (3,) world direction the light travels in (from the light towards the scene); need not be unit.
+        intensity: factor on the diffuse term, >= 0 (1 is the default light's; above 1 saturates sooner).
+        ambient: fraction of the colour shown on a surface facing away from the light, in [0, 1].
+    """
+
+    direction: tuple[float, float, float]
+    intensity: float = 1.0
+    ambient: float = AMBIENT
+
+
+def lambert_intensity(normals: np.ndarray, to_light: np.ndarray, *, intensity: float = 1.0,
+                      ambient: float = AMBIENT) -> np.ndarray:
+    """Lambertian brightness per point (N,): ambient + (1 - ambient) * intensity * max(0, n . l).
+
+    Args:
+        normals: (N, 3) unit normals.
+        to_light: (3,) or (N, 3) unit directions from each point towards the light (the same frame as normals).
+        intensity: factor on the diffuse term, >= 0.
+        ambient: share of the colour seen with no direct light, in [0, 1].
+
+    Returns:
+        (N,) brightness factors, >= ambient (above 1 where intensity > 1 lights a surface squarely).
+    """
+    if not intensity >= 0:
+        raise ValueError(f"intensity is {intensity}, expected a value >= 0")
+    if not 0.0 <= ambient <= 1.0:
+        raise ValueError(f"ambient is {ambient}, expected a value in [0, 1]")
+    normals = np.asarray(normals, dtype=np.float64)
+    to_light = np.broadcast_to(np.asarray(to_light, dtype=np.float64), normals.shape)
+    diffuse = np.clip(np.einsum("ni,ni->n", normals, to_light), 0.0, None)
+    return ambient + (1.0 - ambient) * intensity * diffuse
+
+
+NOISE_OCTAVES = (8, 32, 128)
+"""Cell sizes, pixels, of the value-noise layers of `noise_background` (coarse blobs to fine grain)."""
+
+
+def noise_background(shape: tuple[int, int], *, seed: int = 0, base: tuple[int, int, int] = (110, 110, 110),
+                     contrast: float = 60.0) -> np.ndarray:
+    """A seeded cluttered backdrop (H, W, 3) uint8 BGR: colour value noise at several scales around `base`.
+
+    Each layer of ``NOISE_OCTAVES`` is a grid of random colours, one per cell of that many pixels, upsampled
+    bilinearly; the layers add with equal weight, so the image holds blobs, edges and grain like a room behind a
+    person. ``contrast`` is the standard deviation, in grey levels, of each layer's colours before clipping.
+    """
+    height, width = (int(v) for v in shape)
+    if height <= 0 or width <= 0:
+        raise ValueError(f"shape is {tuple(shape)}, expected positive (height, width) pixels")
+    if not contrast >= 0:
+        raise ValueError(f"contrast is {contrast}, expected a value >= 0 grey levels")
+    rng = np.random.default_rng(seed)
+    image = np.broadcast_to(np.asarray(base, dtype=np.float32), (height, width, 3)).copy()
+    for cell in NOISE_OCTAVES:
+        grid = rng.normal(0.0, contrast / np.sqrt(len(NOISE_OCTAVES)),
+                          (height // cell + 2, width // cell + 2, 3)).astype(np.float32)
+        layer = cv2.resize(grid, ((width // cell + 2) * cell, (height // cell + 2) * cell),
+                           interpolation=cv2.INTER_LINEAR)
+        image += layer[:height, :width]
+    return np.clip(image, 0, 255).astype(np.uint8)
 
 
 def _box_candidates(start: int, stop: int, box_w, counts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -280,6 +348,8 @@ def render_mesh(
     alpha: float = 0.7,
     line_thickness: int = 1,
     normals: MeshNormals | None = None,
+    light: Light | None = None,
+    vertex_colors: np.ndarray | None = None,
 ) -> np.ndarray:
     """Draw a mesh over an image as seen by one OpenCV camera.
 
@@ -293,6 +363,8 @@ def render_mesh(
         alpha: opacity of the mesh over the image, in [0, 1].
         line_thickness: wireframe line width, pixels.
         normals: the mesh's `mesh_normals`, when several views draw the same mesh (default: computed here).
+        light: a directional `Light` for "shaded" (default: a light at the camera centre, ambient ``AMBIENT``).
+        vertex_colors: (V, 3) BGR colour per vertex, interpolated over each triangle ("shaded"; default ``color``).
 
     Returns:
         (H, W, 3) uint8, a new image.
@@ -310,6 +382,10 @@ def render_mesh(
         raise ValueError(f"vertices have shape {vertices.shape}, expected (V, 3)")
     if faces.ndim != 2 or faces.shape[1] != 3 or (faces.size and (faces.min() < 0 or faces.max() >= len(vertices))):
         raise ValueError(f"faces have shape {faces.shape}, expected (Fc, 3) indices into {len(vertices)} vertices")
+    if vertex_colors is not None:
+        vertex_colors = np.asarray(vertex_colors, dtype=np.float64)
+        if vertex_colors.shape != vertices.shape:
+            raise ValueError(f"vertex_colors have shape {vertex_colors.shape}, expected ({len(vertices)}, 3) BGR")
 
     points = camera_points(vertices, R, t)  # (V, 3) camera frame
     pixels, depth = project_vertices(vertices, K, dist, R, t)
@@ -324,10 +400,23 @@ def render_mesh(
     out = image.copy()
     if mode == "shaded":
         vertex = normals.vertex @ R.T  # camera frame
-        view = -points / np.maximum(np.linalg.norm(points, axis=-1, keepdims=True), 1e-12)
-        lambert = np.clip(np.einsum("vi,vi->v", vertex, view), 0.0, 1.0)  # (V,)
-        intensity = np.einsum("mi,mi->m", fragments.bary, lambert[faces[fragments.face]])
-        shade = (AMBIENT + (1.0 - AMBIENT) * intensity)[:, None] * np.asarray(color, dtype=np.float64)
+        if light is None:  # at the camera centre: towards the light is towards the camera, per vertex
+            to_light = -points / np.maximum(np.linalg.norm(points, axis=-1, keepdims=True), 1e-12)
+            brightness = lambert_intensity(vertex, to_light)
+        else:
+            direction = R @ np.asarray(light.direction, dtype=np.float64).reshape(3)  # camera frame
+            length = np.linalg.norm(direction)
+            if not length > 0:
+                raise ValueError(f"light direction is {light.direction}, expected a non-zero vector")
+            brightness = lambert_intensity(vertex, -direction / length, intensity=light.intensity,
+                                           ambient=light.ambient)
+        corners = faces[fragments.face]  # (M, 3) vertices of the visible triangle at each pixel
+        intensity = np.einsum("mi,mi->m", fragments.bary, brightness[corners])
+        if vertex_colors is None:
+            albedo = np.asarray(color, dtype=np.float64)[None, :]
+        else:  # m k c: pixel m, corner k, channel c
+            albedo = np.einsum("mk,mkc->mc", fragments.bary, vertex_colors[corners])
+        shade = intensity[:, None] * albedo
         flat = out.reshape(-1, 3)
         flat[fragments.pixel] = np.clip(
             alpha * shade + (1.0 - alpha) * flat[fragments.pixel], 0, 255
