@@ -495,3 +495,16 @@ def test_noise_background_is_seeded_and_cluttered():
         noise_background((0, 5))
     with pytest.raises(ValueError, match="contrast is -1.0"):
         noise_background((5, 5), contrast=-1.0)
+    with pytest.raises(ValueError, match=r"saturation is 2.0, expected a value in \[0, 1\]"):
+        noise_background((5, 5), saturation=2.0)
+
+
+@pytest.mark.parametrize("saturation", [0.0, 0.5, 1.0])
+def test_noise_background_saturation_sets_the_colour_share(saturation):
+    from smplx_jax.viz import noise_background
+
+    image = noise_background((480, 640), seed=1, base=(128, 128, 128), contrast=30.0, saturation=saturation)
+    channels = image.reshape(-1, 3).astype(np.float64).T
+    correlation = np.corrcoef(channels)[np.triu_indices(3, 1)].mean()
+    # Channels share the grey part: correlation 1 - saturation^2 (clipping is rare at this contrast).
+    assert abs(correlation - (1.0 - saturation**2)) < 0.05, correlation

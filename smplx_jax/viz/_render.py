@@ -157,23 +157,30 @@ NOISE_OCTAVES = (8, 32, 128)
 
 
 def noise_background(shape: tuple[int, int], *, seed: int = 0, base: tuple[int, int, int] = (110, 110, 110),
-                     contrast: float = 60.0) -> np.ndarray:
-    """A seeded cluttered backdrop (H, W, 3) uint8 BGR: colour value noise at several scales around `base`.
+                     contrast: float = 60.0, saturation: float = 0.3) -> np.ndarray:
+    """A seeded cluttered backdrop (H, W, 3) uint8 BGR: value noise at several scales around `base`.
 
-    Each layer of ``NOISE_OCTAVES`` is a grid of random colours, one per cell of that many pixels, upsampled
+    Each layer of ``NOISE_OCTAVES`` is a grid of random values, one per cell of that many pixels, upsampled
     bilinearly; the layers add with equal weight, so the image holds blobs, edges and grain like a room behind a
-    person. ``contrast`` is the standard deviation, in grey levels, of each layer's colours before clipping.
+    person. ``contrast`` is the standard deviation, in grey levels, of the whole (all layers) before clipping;
+    a share ``saturation`` of it varies each colour channel apart (0: grey clutter, 1: independent channels).
     """
     height, width = (int(v) for v in shape)
     if height <= 0 or width <= 0:
         raise ValueError(f"shape is {tuple(shape)}, expected positive (height, width) pixels")
     if not contrast >= 0:
         raise ValueError(f"contrast is {contrast}, expected a value >= 0 grey levels")
+    if not 0.0 <= saturation <= 1.0:
+        raise ValueError(f"saturation is {saturation}, expected a value in [0, 1]")
     rng = np.random.default_rng(seed)
     image = np.broadcast_to(np.asarray(base, dtype=np.float32), (height, width, 3)).copy()
     for cell in NOISE_OCTAVES:
-        grid = rng.normal(0.0, contrast / np.sqrt(len(NOISE_OCTAVES)),
-                          (height // cell + 2, width // cell + 2, 3)).astype(np.float32)
+        cells = (height // cell + 2, width // cell + 2)
+        grey = rng.normal(0.0, 1.0, cells + (1,))
+        tint = rng.normal(0.0, 1.0, cells + (3,))
+        # Unit variance per channel: sqrt(1 - s^2) of a shared grey value plus s of a channel's own.
+        unit = np.sqrt(1.0 - saturation**2) * grey + saturation * tint
+        grid = (contrast / np.sqrt(len(NOISE_OCTAVES)) * unit).astype(np.float32)
         layer = cv2.resize(grid, ((width // cell + 2) * cell, (height // cell + 2) * cell),
                            interpolation=cv2.INTER_LINEAR)
         image += layer[:height, :width]
