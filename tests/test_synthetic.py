@@ -383,3 +383,21 @@ def test_bundled_model():
     truth = opencv_projection(seq.cameras, seq.mediapipe_3d["body"])
     assert np.abs(seq.keypoints.body[..., :2] - truth)[seen].max() < 0.01
     assert (seq.keypoints.face[..., 2] > 0).any()
+
+
+def test_motion_of_given_betas_is_the_seeds_motion_on_the_ground(model):
+    from smplx_jax.evaluation._numpy_forward import keypoints_np
+
+    drawn = synthetic.synthetic_motion(model, 12, seed=3)
+    betas = np.zeros(model.num_betas)
+    betas[0] = 2.0  # a much shorter body than the drawn one
+    given = synthetic.synthetic_motion(model, 12, seed=3, betas=betas)
+    np.testing.assert_array_equal(np.asarray(given.betas), np.broadcast_to(betas, (12, model.num_betas)))
+    for name in ("body_pose", "global_orient", "left_hand_pose", "expression"):  # the same motion
+        np.testing.assert_array_equal(np.asarray(getattr(given, name)),
+                                      np.asarray(getattr(drawn, name)), err_msg=name)
+    joints, _, _ = keypoints_np(model, {k: np.asarray(getattr(given, k), np.float64) for k in FIELDS})
+    feet = joints[:, synthetic_motion.FOOT_JOINTS, 2].min(axis=1)
+    assert np.abs(feet).max() < 0.03, f"lowest foot point {feet.min():.3f}..{feet.max():.3f} m, expected ~0"
+    with pytest.raises(ValueError, match=r"betas have shape \(3,\), expected \(10,\)"):
+        synthetic.synthetic_motion(model, 4, seed=0, betas=np.zeros(3))

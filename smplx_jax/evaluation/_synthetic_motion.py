@@ -159,7 +159,8 @@ def _gaussian_smooth(signal: np.ndarray, sigma_frames: float) -> np.ndarray:
     return np.convolve(padded, kernel, mode="valid")
 
 
-def synthetic_motion(model: SMPLXModel, num_frames: int, *, fps: float = 30.0, seed: int = 0) -> BodyParams:
+def synthetic_motion(model: SMPLXModel, num_frames: int, *, fps: float = 30.0, seed: int = 0,
+                     betas: np.ndarray | None = None) -> BodyParams:
     """A few seconds of plausible motion of a random body, in a Z-up world.
 
     The subject steps in place while drifting slowly over the ground around the origin and turning about the world
@@ -173,6 +174,8 @@ def synthetic_motion(model: SMPLXModel, num_frames: int, *, fps: float = 30.0, s
         num_frames: F >= 1.
         fps: frames per second.
         seed: random seed (body shape and motion).
+        betas: (B,) the body shape to move instead of a random one (the motion is the seed's either way; the feet
+            are put on the ground for this shape).
     Returns:
         :class:`BodyParams` with leading axis F in the model's dtype; ``betas`` (drawn from N(0, 0.8²)) repeated in
         every frame.
@@ -184,7 +187,13 @@ def synthetic_motion(model: SMPLXModel, num_frames: int, *, fps: float = 30.0, s
     num = int(num_frames)
     rng = np.random.default_rng(seed)
     t = np.arange(num) / float(fps)
-    betas = rng.normal(0.0, BETAS_STD, model.num_betas)
+    drawn = rng.normal(0.0, BETAS_STD, model.num_betas)  # drawn even when given: the same seed, the same motion
+    if betas is None:
+        betas = drawn
+    else:
+        betas = np.asarray(betas, np.float64)
+        if betas.shape != (model.num_betas,):
+            raise ValueError(f"synthetic_motion: betas have shape {betas.shape}, expected ({model.num_betas},)")
     pelvis, body_pose = _body_pose(t, rng)
     left_hand, right_hand = _hand_pose(model, t, rng)
 
