@@ -173,14 +173,19 @@ def test_match_cameras():
     matched = match_cameras(cameras, keypoints)
     assert matched.names == ("int_cam03_img", "int_cam01_img")
     np.testing.assert_array_equal(matched.K[0], cameras.K[2])
-    keypoints = make_keypoints(camera_names=("cam01", "cam02", "cam03", "cam04"))
-    with pytest.raises(ValueError, match=r"keypoint cameras \['cam01', .*\] are not in the calibration, which has "
-                                         r"\['int_cam01_img'.*pass by_order=True"):
+    keypoints = make_keypoints(camera_names=("cam04", "cam02", "cam03", "cam01"))  # paired once normalised
+    paired = match_cameras(cameras, keypoints)
+    assert paired.names == ("cam04", "cam02", "cam03", "cam01")
+    np.testing.assert_array_equal(paired.R[0], cameras.R[3])
+    keypoints = make_keypoints(camera_names=("front", "left", "back", "right"))
+    with pytest.raises(ValueError, match=r"cameras of the keypoints \['front', .*\] do not pair with those of the "
+                                         r"calibration \['int_cam01_img'.*--by-order \(by_order=True"):
         match_cameras(cameras, keypoints)
     by_order = match_cameras(cameras, keypoints, by_order=True)
-    assert by_order.names == ("cam01", "cam02", "cam03", "cam04")
+    assert by_order.names == ("front", "left", "back", "right")
     np.testing.assert_array_equal(by_order.R, cameras.R)
-    with pytest.raises(ValueError, match=r"by_order: the calibration has 4 cameras .* the keypoints 2"):
+    with pytest.raises(ValueError, match=r"by position \(--by-order\): the calibration has 4 cameras .* the "
+                                         r"keypoints 2"):
         match_cameras(cameras, make_keypoints(camera_names=("a", "b")), by_order=True)
 
 

@@ -1,6 +1,7 @@
 """Keypoint `.npz` files, the `Keypoints` checks, and the OpenPose JSON importer."""
 
 import json
+import logging
 
 import numpy as np
 import pytest
@@ -115,7 +116,7 @@ def write_openpose(folder, num_frames=(3, 3), seed=0):
 
 def test_openpose_import(tmp_path):
     people = write_openpose(tmp_path / "openpose")
-    keypoints = load_openpose(tmp_path / "openpose", fps=30, image_size=(1080, 1920))
+    keypoints = load_openpose(tmp_path / "openpose", fps=30, image_size=(1080, 1920), layout="body25")
     assert keypoints.camera_names == ("cam01", "cam02") and keypoints.num_frames == 3
     np.testing.assert_array_equal(keypoints.image_size, [[1080, 1920], [1080, 1920]])
     best = people[(1, 2)][1]  # the second person has the larger summed body confidence
@@ -134,17 +135,19 @@ def test_openpose_import(tmp_path):
     unmapped_face = sorted(set(range(478)) - set(FACE_FROM_IBUG68.values()))
     assert len(unmapped_face) == 478 - 53 and np.all(keypoints.face[:, :, unmapped_face] == 0)
     assert np.all(keypoints.body[:, 1] == 0)  # nobody detected in frame 1
-    second = load_openpose(tmp_path / "openpose", fps=30, image_size=(1080, 1920), person=0,
+    second = load_openpose(tmp_path / "openpose", fps=30, image_size=(1080, 1920), layout="body25", person=0,
                            camera_names=["a", "b"])
     assert second.camera_names == ("a", "b")
     first_pose = np.array(people[(1, 2)][0]["pose_keypoints_2d"]).reshape(25, 3)
     np.testing.assert_allclose(second.body[1, 2, 11], first_pose[5], rtol=1e-6)
 
 
-def test_openpose_errors(tmp_path):
+def test_openpose_errors(tmp_path, caplog):
     write_openpose(tmp_path / "uneven", num_frames=(3, 2))
-    with pytest.raises(ValueError, match=r"cameras have different frame counts \{'cam01': 3, 'cam02': 2\}"):
-        load_openpose(tmp_path / "uneven", fps=30, image_size=(1080, 1920))
+    with caplog.at_level(logging.WARNING, logger="smplx_jax.io"):  # frames pair by number: cam02's last is a miss
+        uneven = load_openpose(tmp_path / "uneven", fps=30, image_size=(1080, 1920), layout="body25")
+    assert uneven.num_frames == 3 and np.all(uneven.body[1, 2] == 0) and np.any(uneven.body[0, 2] != 0)
+    assert "cam02 lacks 1 (numbers [2])" in caplog.text
     with pytest.raises(FileNotFoundError, match=r"nothing: OpenPose folder not found"):
         load_openpose(tmp_path / "nothing", fps=30, image_size=(1080, 1920))
     (tmp_path / "flat").mkdir()
@@ -153,9 +156,15 @@ def test_openpose_errors(tmp_path):
     write_openpose(tmp_path / "coco", num_frames=(1,))
     path = next((tmp_path / "coco" / "cam01").iterdir())
     data = json.loads(path.read_text())
-    data["people"][0]["pose_keypoints_2d"] = data["people"][0]["pose_keypoints_2d"][:54]  # COCO-18
+    data["people"][0]["pose_keypoints_2d"] = data["people"][0]["pose_keypoints_2d"][:54]  # COCO-18 beside BODY_25
     path.write_text(json.dumps(data))
-    with pytest.raises(ValueError, match=r"people\[0\].pose_keypoints_2d: 54 numbers found, expected 75 .*BODY_25"):
+    with pytest.raises(ValueError, match=r"coco: files in several layouts: COCO \(18 keypoints, .*\), BODY_25 or "
+                                         r"BODY_25B \(25 keypoints"):
+        load_openpose(tmp_path / "coco", fps=30, image_size=(1080, 1920))
+    data["people"][0]["pose_keypoints_2d"] = data["people"][0]["pose_keypoints_2d"][:51] + [0.0] * 6  # 19 points
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"people\[0\].pose_keypoints_2d: 57 numbers found, expected 75 \(BODY_25\), "
+                                         r".*54 \(COCO\), 99 \(BLAZEPOSE\)"):
         load_openpose(tmp_path / "coco", fps=30, image_size=(1080, 1920))
     with pytest.raises(ValueError, match=r"3 camera_names given for 1 camera folders"):
         load_openpose(tmp_path / "coco", fps=30, image_size=(1080, 1920), camera_names=["a", "b", "c"])

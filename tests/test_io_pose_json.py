@@ -144,7 +144,7 @@ def test_body25_through_load_keypoints(tmp_path):
     from test_io_keypoints import write_openpose
 
     write_openpose(tmp_path / "openpose")
-    keypoints = load_keypoints(tmp_path / "openpose", fps=30, image_size=(1080, 1920))
+    keypoints = load_keypoints(tmp_path / "openpose", fps=30, image_size=(1080, 1920), layout="body25")
     assert keypoints.camera_names == ("cam01", "cam02") and keypoints.num_frames == 3
     assert np.count_nonzero(keypoints.face[0, 0, :, 2]) == 53  # 51 iBUG points + two pupils
 
@@ -195,7 +195,7 @@ def test_errors(tmp_path):
         load_openpose(pose, fps=30, image_size=SIZE, layout="coco133")
     with pytest.raises(ValueError, match=r"layout: 'mediapipe' found, expected one of \['auto', 'body25'"):
         load_openpose(pose, fps=30, image_size=SIZE, layout="mediapipe")
-    with pytest.raises(ValueError, match=r"person: -1 found, expected 'best' or a person index >= 0"):
+    with pytest.raises(ValueError, match=r"person: -1 found, expected 'auto', 'best' or a person index >= 0"):
         load_openpose(pose, fps=30, image_size=SIZE, person=-1)
     with pytest.raises(ValueError, match=r"kp.npz: options \['fps'\] apply to a folder of JSON keypoints"):
         save_keypoints(make_keypoints(), tmp_path / "kp.npz")

@@ -232,6 +232,7 @@ def run_synthetic(args: argparse.Namespace) -> int:
 
     import smplx_jax
     from smplx_jax.cli._fit import fit_config
+    from smplx_jax.cli._gender import gender_option
     from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, fit_and_write, fit_params, parts_text,
                                          quality_exit_code, summary)
     from smplx_jax.cli._posing import pose_sequence
@@ -242,7 +243,7 @@ def run_synthetic(args: argparse.Namespace) -> int:
     _check_options(args)
     config = fit_config(args)
     check_out_dir(args.out)
-    model = smplx_jax.load_model(args.model)
+    model = smplx_jax.load_model(args.model, gender=gender_option(args))
     swap_frames = min(SWAP_FRAMES, args.frames // 3)
     sequence = synthetic_sequence(model, num_cameras=args.cameras, num_frames=args.frames, fps=FPS,
                                   noise_px=args.noise, swap_view=1, swap_frames=swap_frames, seed=args.seed)
@@ -312,23 +313,12 @@ def find_real_inputs(folder: Path) -> tuple[Path, list[Path]]:
 
 
 def pair_cameras_by_stem(cameras, names: list[str]):
-    """Calibration cameras renamed after the videos: equal names, else the one calibration name that contains each
-    video name (int_cam01_img for cam01), else by order. Returns (cameras, how)."""
-    from smplx_jax import Cameras
+    """Calibration cameras renamed after the videos, by the one pairing rule (`smplx_jax.io.pair_cameras`).
+    Returns (cameras, how)."""
+    from smplx_jax.io import pair_cameras
 
-    if all(name in cameras.names for name in names):
-        return cameras.select(names), "by name"
-    matches = [[c for c in cameras.names if name in c] for name in names]
-    if all(len(m) == 1 for m in matches) and len({m[0] for m in matches}) == len(names):
-        chosen = [m[0] for m in matches]
-        how = "by name (" + ", ".join(f"{n} = {c}" for n, c in zip(names, chosen)) + ")"
-    elif len(cameras.names) == len(names):
-        chosen = list(cameras.names)
-        how = "by order (" + ", ".join(f"{n} = {c}" for n, c in zip(names, chosen)) + ")"
-    else:
-        raise ValueError(f"cannot pair videos {names} with calibration cameras {list(cameras.names)}")
-    picked = cameras.select(chosen)
-    return Cameras(tuple(names), picked.image_size, picked.K, picked.dist, picked.R, picked.t), how
+    paired, how = pair_cameras(cameras, names, target="the videos")
+    return paired, how.removeprefix("cameras paired ") or "by name"
 
 
 def held_out_errors(camera, detections, points) -> "np.ndarray":
@@ -354,6 +344,7 @@ def run_real(args: argparse.Namespace) -> int:
     import smplx_jax
     from smplx_jax.cameras import triangulate
     from smplx_jax.cli._fit import fit_config
+    from smplx_jax.cli._gender import gender_option
     from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, fit_and_write, fit_cameras,
                                          load_landmark_offsets, parts_text, quality_exit_code, summary)
     from smplx_jax.cli._run import detect_cached
@@ -373,7 +364,8 @@ def run_real(args: argparse.Namespace) -> int:
     print(f"real sequence {args.real}: {len(videos)} views ({', '.join(names)}), calibration {calibration.name} "
           f"paired {how}; held-out view {held}")
     check_out_dir(args.out)
-    model = smplx_jax.load_model(args.model)  # a bad --model or --landmarks-from fails before the detection
+    # a bad --model, --gender or --landmarks-from fails before the detection
+    model = smplx_jax.load_model(args.model, gender=gender_option(args))
     offsets = load_landmark_offsets(args.landmarks_from, model)
     keypoints = detect_cached(videos, args.out, frames=frames, quiet=args.quiet, command="demo")
     cameras = fit_cameras(cameras, keypoints, by_order=False, command="demo")

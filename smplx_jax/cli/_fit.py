@@ -7,7 +7,11 @@ live in `smplx_jax.cli._pipeline`.
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
+
+LAYOUT_CHOICES = ("auto", "body25", "body25b", "coco18", "halpe26", "coco17", "coco133", "blazepose")
+"""--keypoint-layout's values: smplx_jax.io._openpose.LAYOUT_CHOICES (spelt out so that --help imports nothing)."""
 
 HELP = "Fit SMPL-X to multi-view keypoints (from `smplx-jax detect`) with a calibration; writes DIR/fit.npz."
 
@@ -16,7 +20,10 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
     """The fitting options shared by `fit`, `run` and `demo --real`."""
     from smplx_jax.fitting import FitConfig
 
+    from smplx_jax.cli._gender import add_gender_option
+
     parser.add_argument("--model", default=None, help="SMPL-X model file (.npz/.pkl; default: the bundled open model)")
+    add_gender_option(parser)
     parser.add_argument("--no-hands", action="store_true", help="do not fit the finger poses")
     parser.add_argument("--no-face", action="store_true", help="do not fit jaw, eyes and expression")
     parser.add_argument("--iterations", type=int, default=None, metavar="N",
@@ -41,14 +48,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="keypoint file (.npz) from `smplx-jax detect`, or a folder of OpenPose / Pose2Sim JSON "
                              "(one sub-folder per camera, e.g. a Pose2Sim project's pose/)")
     parser.add_argument("--keypoint-layout", default=None,
-                        choices=["auto", "body25", "halpe26", "coco17", "coco133"],
-                        help="with a JSON folder: its layout (default auto, from the keypoint count)")
+                        choices=list(LAYOUT_CHOICES),
+                        help="with a JSON folder: its layout (default auto: Pose2Sim's Config.toml pose_model, else "
+                             "the keypoint count, else the anatomy for BODY_25 / BODY_25B)")
     parser.add_argument("--fps", type=float, default=None,
-                        help="with a JSON folder: frames per second (default from the videos or Pose2Sim's "
-                             "Config.toml beside it)")
+                        help="with a JSON folder: frames per second (wins; default from the videos or Pose2Sim's "
+                             "Config.toml, inherited from the participant and session folders)")
+    parser.add_argument("--image-size", default=None, metavar="WxH",
+                        help="with a JSON folder: every camera's image size in pixels (wins; default from the "
+                             "videos, a calibration beside the folder, else --calib)")
     parser.add_argument("--person", default=None, metavar="best|N",
-                        help="with a JSON folder: which detected person (default best: the largest summed "
-                             "confidence per frame)")
+                        help="with a JSON folder: which detected person (default: index 0 in Pose2Sim's "
+                             "pose-associated folders, else best: the largest summed confidence per frame)")
     parser.add_argument("--out", required=True, type=Path, help="output folder (created if needed)")
     parser.add_argument("--frames", default=None, metavar="A:B",
                         help="fit keypoint frames A..B-1 (either end optional; default all)")
@@ -90,13 +101,18 @@ def folder_options(args: argparse.Namespace) -> dict:
         if not args.fps > 0:
             raise ValueError(f"--fps {args.fps}: expected frames per second > 0")
         options["fps"] = args.fps
+    if getattr(args, "image_size", None) is not None:
+        match = re.fullmatch(r"\s*(\d+)\s*[xX×]\s*(\d+)\s*", args.image_size)
+        if match is None or min(int(match[1]), int(match[2])) < 1:
+            raise ValueError(f"--image-size {args.image_size!r}: expected WxH in pixels, e.g. 1920x1080")
+        options["image_size"] = (int(match[1]), int(match[2]))
     if args.person is not None:
         if args.person != "best" and not args.person.isdigit():
             raise ValueError(f"--person {args.person!r}: expected 'best' or a person index 0, 1, ...")
         options["person"] = args.person if args.person == "best" else int(args.person)
     if options and not args.keypoints.is_dir():
-        raise ValueError(f"--keypoints {args.keypoints}: --keypoint-layout, --fps and --person apply to a folder of "
-                         "JSON keypoints; a .npz file records its layout and frame rate")
+        raise ValueError(f"--keypoints {args.keypoints}: --keypoint-layout, --fps, --image-size and --person apply to "
+                         "a folder of JSON keypoints; a .npz file records its layout, frame rate and image sizes")
     return options
 
 
@@ -105,13 +121,16 @@ def run(args: argparse.Namespace) -> int:
     from smplx_jax.cli._pipeline import (check_out_dir, fit_and_write, load_inputs, load_landmark_offsets,
                                          quality_exit_code, report)
 
+    from smplx_jax.cli._gender import gender_option
+
     config = fit_config(args)
+    gender = gender_option(args)  # a bad --gender fails before the inputs are read
     cameras, keypoints, start = load_inputs(args.calib, args.keypoints, frames=args.frames, cameras=args.cameras,
                                             by_order=args.by_order, folder_options=folder_options(args))
     check_out_dir(args.out)
-    model = smplx_jax.load_model(args.model)
+    model = smplx_jax.load_model(args.model, gender=gender)
     offsets = load_landmark_offsets(args.landmarks_from, model)
     fitted = fit_and_write(model, cameras, keypoints, config, args.out, frame_start=start, glb=args.glb,
                            quiet=args.quiet, landmark_offsets=offsets)
-    report(fitted, config)
+    report(fitted, config, keypoints=keypoints)
     return quality_exit_code(fitted, accept_poor=args.accept_poor, command="fit")

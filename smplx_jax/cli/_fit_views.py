@@ -42,33 +42,25 @@ PELVIS = 0
 
 
 def pair_calibration(cameras, fit_names: Sequence[str], *, by_order: bool, calib: Path, fit: Path):
-    """The calibration's cameras for the fit's cameras, in the fit's order (renamed after them with `by_order`).
+    """The calibration's cameras for the fit's cameras, in the fit's order and renamed after them, paired by
+    `smplx_jax.io.pair_names`' rule (names, normalised names, or with `by_order` by position).
 
     Raises:
-        ValueError: a fit camera the calibration lacks (by name), or a different camera count (`by_order`).
+        ValueError: cameras that do not pair (both lists named), or a different camera count (`by_order`).
     """
-    from smplx_jax.cameras import Cameras
+    from smplx_jax.io import pair_cameras
 
-    fit_names = list(fit_names)
-    if by_order:
-        if cameras.num_cameras != len(fit_names):
-            raise ValueError(f"--by-order: the calibration {calib} has {cameras.num_cameras} cameras "
-                             f"{list(cameras.names)}, the fit {fit} {len(fit_names)} {fit_names}; expected the "
-                             "calibration the fit was made with")
-        return Cameras(tuple(fit_names), cameras.image_size, cameras.K, cameras.dist, cameras.R, cameras.t)
-    missing = [name for name in fit_names if name not in cameras.names]
-    if missing:
-        hint = (" (the same number of cameras: if the fit paired them by position, pass --by-order)"
-                if cameras.num_cameras == len(fit_names) else "")
-        raise ValueError(f"the calibration {calib} has cameras {list(cameras.names)}, but the fit {fit} was made "
-                         f"with cameras {fit_names} (its camera_names): pass the calibration the fit used (the "
-                         f"calibration.json beside its fit.npz){hint}")
-    return cameras.select(fit_names)
+    try:
+        return pair_cameras(cameras, list(fit_names), by_order=by_order, source=f"the calibration {calib}",
+                            target=f"the fit {fit}")[0]
+    except ValueError as error:
+        raise ValueError(f"{error}; pass the calibration the fit used (the calibration.json beside its fit.npz)") \
+            from None
 
 
 def pair_videos(videos: Sequence[Path], fit_names: Sequence[str], *, by_order: bool) -> list[str]:
-    """The fit camera of each video: by file stem (any subset of the fit's cameras), or with `by_order` by position
-    (one video per fit camera)."""
+    """The fit camera of each video: by file stem with `smplx_jax.io.pair_names`' rule (any subset of the fit's
+    cameras), or with `by_order` by position (one video per fit camera)."""
     videos = [Path(video) for video in videos]
     for video in videos:
         if not video.is_file():
@@ -83,11 +75,11 @@ def pair_videos(videos: Sequence[Path], fit_names: Sequence[str], *, by_order: b
             raise ValueError(f"--by-order: {len(videos)} videos {stems} for the fit's {len(fit_names)} cameras "
                              f"{fit_names}; expected one video per fit camera, in that order")
         return fit_names
-    if all(stem in fit_names for stem in stems) and len(set(stems)) == len(stems):
-        return stems
-    raise ValueError(f"cannot pair {len(videos)} videos {stems} with the fit's cameras {fit_names}: name the "
-                     "videos after them (file name without suffix), or pass --by-order with one video per fit "
-                     "camera in that order")
+    from smplx_jax.io import pair_names
+
+    if len(set(stems)) != len(stems):
+        raise ValueError(f"videos {stems}: file names (without suffix) repeat; expected one video per fit camera")
+    return pair_names(fit_names, stems, source="the fit", target="the videos (file names without suffix)")[0]
 
 
 def check_video_rates(videos: Sequence[Path], fit_fps: float, fit: Path) -> list[tuple[int, int]]:

@@ -18,8 +18,6 @@ from typing import Any
 UNIFORM_SCALE_TOLERANCE = 0.02
 """A keypoint image size is taken for the calibration image scaled uniformly (and letterboxed) when its width and
 height ratios to the calibration's differ by less than this fraction; the cameras are then rescaled to it."""
-GENDER = "neutral"
-"""Gender written to amass.npz (the bundled model and the usual SMPL-X fits are gender-neutral)."""
 FIT_STAGES = {"start": "stage 1/2: body against the triangulated skeleton",
               "joint": "stage 2/2: all parts against the 2D detections"}
 """The stages that `smplx_jax.fit` reports progress for, in order, and how the progress line names them."""
@@ -100,11 +98,19 @@ def select_cameras(cameras, keypoints, text: str | None, *, source: Path):
 def load_inputs(calib: Path, keypoints_path: Path, *, frames: str | None = None, cameras: str | None = None,
                 by_order: bool = False, command: str = "fit", folder_options: dict | None = None):
     """(cameras, keypoints, first frame) for a fit: loaded, paired, the frames (``"A:B"``) and cameras selected.
-    ``folder_options`` go to the reader of a JSON keypoint folder (layout, fps, person)."""
+    ``folder_options`` go to the reader of a JSON keypoint folder (layout, fps, image_size, person); the calibration's
+    image sizes serve that reader when nothing beside the folder records them. How a folder was read (layout,
+    person) is printed."""
     from smplx_jax.io import load_cameras, load_keypoints
+    from smplx_jax.io._openpose import read_openpose
 
     calibration = load_cameras(calib)
-    keypoints = load_keypoints(keypoints_path, **(folder_options or {}))
+    if Path(keypoints_path).is_dir():
+        read = read_openpose(keypoints_path, calibration=calibration, **(folder_options or {}))
+        print(read.describe())
+        keypoints = read.keypoints
+    else:
+        keypoints = load_keypoints(keypoints_path, **(folder_options or {}))
     start, stop = parse_frames(frames, keypoints.num_frames)
     calibration = fit_cameras(calibration, keypoints, by_order=by_order, command=command)
     calibration, keypoints = select_cameras(calibration, keypoints, cameras, source=keypoints_path)
@@ -165,9 +171,11 @@ def fit_cameras(cameras, keypoints, *, by_order: bool, command: str):
     image sizes where those are the calibration images scaled uniformly; mismatches are warned about on stderr."""
     import numpy as np
 
-    from smplx_jax.io import match_cameras, rescale_cameras
+    from smplx_jax.io import pair_cameras, rescale_cameras
 
-    cameras = match_cameras(cameras, keypoints, by_order=by_order)
+    cameras, how = pair_cameras(cameras, keypoints.camera_names, by_order=by_order)
+    if how:
+        print(how)
     sizes = np.asarray(keypoints.image_size, np.float64)
     calibrated = np.asarray(cameras.image_size, np.float64)
     ratio = sizes / calibrated
@@ -246,7 +254,8 @@ def fit_params(result) -> dict:
 
 def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, glb: bool = False,
                   calibration: bool = True, extra_files: dict | None = None) -> list[Path]:
-    """Write DIR/fit.npz, DIR/amass.npz, DIR/calibration.json (the cameras used) and optionally DIR/fit.glb.
+    """Write DIR/fit.npz, DIR/amass.npz, DIR/calibration.json (the cameras used) and optionally DIR/fit.glb; the
+    model's gender (``model.gender``) is recorded in fit.npz, amass.npz and the GLB.
 
     All files are first written to temporary names and renamed only once every one of them is complete, so a
     failure leaves earlier outputs untouched. ``extra_files`` maps more file names to writers ``f(path)``.
@@ -267,13 +276,13 @@ def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, gl
         "fit.npz": lambda path: save_fit(
             path, params=params, joints=result.joints, reprojection_error_px=result.reprojection_error_px,
             camera_names=result.camera_names, fps=result.fps, model_name=result.model_name,
-            model_sha256=result.model_sha256,
+            model_sha256=result.model_sha256, gender=model.gender,
             extra={"interpolated": np.asarray(result.interpolated, bool), "swapped": np.asarray(result.swapped, bool),
                    "rejected": np.asarray(result.rejected, bool),
                    "frame_index": frame_start + np.arange(result.num_frames),
                    "quality": np.array(result.quality.to_json()),
                    "landmark_offsets": np.asarray(result.landmark_offsets, np.float64)}),
-        "amass.npz": lambda path: save_amass(path, params=params, gender=GENDER, fps=result.fps,
+        "amass.npz": lambda path: save_amass(path, params=params, gender=model.gender, fps=result.fps,
                                              model_name=result.model_name, model_sha256=result.model_sha256,
                                              **means),
         **(extra_files or {}),
@@ -284,7 +293,7 @@ def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, gl
     if glb:
         writers["fit.glb"] = lambda path: save_fit_glb(  # the same GLB as `smplx-jax export --glb`
             path, {"params": params, "fps": result.fps, "model_name": result.model_name,
-                   "model_sha256": result.model_sha256}, model)
+                   "model_sha256": result.model_sha256, "gender": model.gender}, model)
     with contextlib.ExitStack() as stack:
         for name, writer in writers.items():
             writer(stack.enter_context(atomic_write(out / name)))
@@ -345,8 +354,16 @@ def frame_runs(frames) -> str:
     return f"{len(frames)} frames ({shown})"
 
 
-def parts_text(config) -> str:
-    return ", ".join(["body"] + (["hands"] if config.fit_hands else []) + (["face"] if config.fit_face else []))
+def parts_text(config, keypoints=None) -> str:
+    """The parts a fit uses: the body, and hands and face where the config fits them and (given ``keypoints``) some
+    camera detected them."""
+    def seen(part: str) -> bool:
+        import numpy as np
+
+        return keypoints is None or bool(np.any(np.asarray(getattr(keypoints, part))[..., 2] > 0))
+
+    hands = config.fit_hands and (seen("left_hand") or seen("right_hand"))
+    return ", ".join(["body"] + (["hands"] if hands else []) + (["face"] if config.fit_face and seen("face") else []))
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -376,9 +393,11 @@ def fit_and_write(model, cameras, keypoints, config, out: Path, *, frame_start: 
     return FitRun(result, seconds, written)
 
 
-def report(run: FitRun, config, *, before: tuple[Path, ...] = (), after: tuple[Path, ...] = ()) -> None:
-    """Print the fit's summary and the files written (``before`` and ``after`` the fit's own)."""
-    print(summary(run.result, run.seconds, parts=parts_text(config)))
+def report(run: FitRun, config, *, before: tuple[Path, ...] = (), after: tuple[Path, ...] = (),
+           keypoints=None) -> None:
+    """Print the fit's summary and the files written (``before`` and ``after`` the fit's own); with ``keypoints``
+    the parts named are those they hold."""
+    print(summary(run.result, run.seconds, parts=parts_text(config, keypoints)))
     print("wrote " + ", ".join(str(path) for path in [*before, *run.written, *after]))
 
 

@@ -59,16 +59,10 @@ def detect_cached(videos: list[Path], out: Path, *, frames, quiet: bool, command
 
 
 def _check_pairing(cameras, names: list[str], by_order: bool) -> None:
-    """Fail before detection when the videos cannot be paired with the calibration."""
-    if by_order:
-        if len(cameras.names) != len(names):
-            raise ValueError(f"--by-order: the calibration has {len(cameras.names)} cameras {list(cameras.names)}, "
-                             f"--videos {len(names)} {names}; expected the same number")
-        return
-    missing = [name for name in names if name not in cameras.names]
-    if missing:
-        raise ValueError(f"videos {missing} (camera name = file name without suffix) are not in the calibration, "
-                         f"which has {list(cameras.names)}; rename them, or pass --by-order to pair by position")
+    """Fail before detection when the videos cannot be paired with the calibration (`pair_names`' rule)."""
+    from smplx_jax.io import pair_names
+
+    pair_names(cameras.names, names, by_order=by_order, target="--videos (file names without suffix)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -96,7 +90,10 @@ def run(args: argparse.Namespace) -> int:
     for video in args.videos:
         probe_video(video)  # one that OpenCV cannot open is refused before --out is made
     check_out_dir(args.out)
-    model = smplx_jax.load_model(args.model)  # a bad --model or --landmarks-from fails before the detection
+    from smplx_jax.cli._gender import gender_option
+
+    # a bad --model, --gender or --landmarks-from fails before the detection
+    model = smplx_jax.load_model(args.model, gender=gender_option(args))
     offsets = load_landmark_offsets(args.landmarks_from, model)
 
     keypoints = detect_cached(list(args.videos), args.out, frames=frames, quiet=args.quiet, command="run",

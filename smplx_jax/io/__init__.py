@@ -11,18 +11,21 @@ from smplx_jax.io._calibration import load_cameras, save_cameras
 from smplx_jax.io._fit_exports import (load_fit_model, save_fit_bvh, save_fit_glb, save_fit_joints_trc,
                                        save_fit_landmarks_trc)
 from smplx_jax.io._keypoints import load_keypoints, save_keypoints
-from smplx_jax.io._matching import check_image_sizes, match_cameras, rescale_cameras
-from smplx_jax.io._openpose import load_openpose
+from smplx_jax.io._matching import (camera_key, check_image_sizes, match_cameras, pair_cameras, pair_names,
+                                    rescale_cameras)
+from smplx_jax.io._openpose import OpenPoseRead, load_openpose, read_openpose
 from smplx_jax.io._results import full_pose, load_fit, save_amass, save_fit, save_mesh
 from smplx_jax.io._trc import save_trc
 from smplx_jax.landmarks import Keypoints
 
 __all__ = [
     "Keypoints",
+    "OpenPoseRead",
     "TEMP_PREFIX",
     "atomic_write",
     "temporary_path",
     "temporary_target",
+    "camera_key",
     "check_image_sizes",
     "full_pose",
     "load_cameras",
@@ -31,6 +34,9 @@ __all__ = [
     "load_keypoints",
     "load_openpose",
     "match_cameras",
+    "pair_cameras",
+    "pair_names",
+    "read_openpose",
     "rescale_cameras",
     "save_amass",
     "save_animated_glb",

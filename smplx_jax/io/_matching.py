@@ -2,32 +2,82 @@
 
 from __future__ import annotations
 
+import re
+from collections.abc import Sequence
+
 import numpy as np
 
 from smplx_jax.cameras import Cameras
 from smplx_jax.landmarks import Keypoints
 
 
-def match_cameras(cameras: Cameras, keypoints: Keypoints, *, by_order: bool = False) -> Cameras:
-    """The calibration's cameras in the order of the keypoint file's `camera_names`.
+NAME_AFFIXES = frozenset({"int", "ext", "img", "imgs", "image", "images", "json", "video", "videos", "calib",
+                          "intrinsics", "extrinsics"})
+"""Words that tools add around a camera's name and that pairing ignores: Pose2Sim's `int_cam01_img` calibration
+sections and `cam01_json` keypoint folders, Qualisys / EasyMocap names."""
 
-    With `by_order=False` names must match exactly; with `by_order=True` the i-th calibration camera is paired with
-    the i-th keypoint camera (counts must agree) and renamed after it.
+
+def camera_key(name: str) -> str:
+    """The name that pairing compares: lower case, split into words at separators and letter/digit boundaries,
+    `NAME_AFFIXES` words dropped, leading zeros dropped (`int_cam01_img`, `cam_01`, `Cam1`, `cam01_json` -> `cam1`)."""
+    words = [word for word in re.findall(r"[a-z]+|\d+", name.lower()) if word not in NAME_AFFIXES]
+    return "".join(str(int(word)) if word.isdigit() else word for word in words) or name.lower()
+
+
+def pair_names(available: Sequence[str], wanted: Sequence[str], *, by_order: bool = False,
+               source: str = "the calibration", target: str = "the keypoints") -> tuple[list[str], str]:
+    """The one camera-pairing rule: for each name of `wanted`, the name of `available` it pairs with, and a line
+    saying how (empty when every name is the same).
+
+    Equal names pair; else names equal after `camera_key` (each key once on both sides); with `by_order` the i-th of
+    `available` pairs with the i-th of `wanted` (the counts must agree).
 
     Raises:
-        ValueError: a keypoint camera the calibration lacks, or differing counts with `by_order`.
+        ValueError: naming both lists, the keys compared and the option that pairs by position.
     """
-    wanted = list(keypoints.camera_names)
+    available, wanted = [str(n) for n in available], [str(n) for n in wanted]
     if by_order:
-        if cameras.num_cameras != len(wanted):
-            raise ValueError(f"by_order: the calibration has {cameras.num_cameras} cameras {list(cameras.names)}, "
-                             f"the keypoints {len(wanted)} {wanted}; expected the same number")
-        return Cameras(tuple(wanted), cameras.image_size, cameras.K, cameras.dist, cameras.R, cameras.t)
-    missing = [name for name in wanted if name not in cameras.names]
-    if missing:
-        raise ValueError(f"keypoint cameras {missing} are not in the calibration, which has {list(cameras.names)}; "
-                         f"rename them, or pass by_order=True to pair cameras by position")
-    return cameras.select(wanted)
+        if len(available) != len(wanted):
+            raise ValueError(f"by position (--by-order): {source} has {len(available)} cameras {available}, "
+                             f"{target} {len(wanted)} {wanted}; expected the same number")
+        chosen = available
+        how = "by position (--by-order)"
+    elif all(name in available for name in wanted):
+        return list(wanted), ""
+    else:
+        keys = {camera_key(name): name for name in available}
+        unique = len(keys) == len(available) and len({camera_key(n) for n in wanted}) == len(wanted)
+        if not unique or any(camera_key(name) not in keys for name in wanted):
+            missing = [name for name in wanted if camera_key(name) not in keys]
+            raise ValueError(
+                f"cameras of {target} {wanted} do not pair with those of {source} {available}"
+                f"{f' ({missing} have no counterpart)' if missing else ' (names repeat once normalised)'}: names "
+                f"are compared without case, separators, leading zeros and the words {sorted(NAME_AFFIXES)} "
+                f"({[camera_key(n) for n in wanted]} against {[camera_key(n) for n in available]}); rename them, or "
+                f"pair them by position with --by-order (by_order=True in the library)")
+        chosen = [keys[camera_key(name)] for name in wanted]
+        how = "by name"
+    pairs = ", ".join(f"{w} = {a}" for w, a in zip(wanted, chosen))
+    return chosen, f"cameras paired {how}: {pairs}"
+
+
+def pair_cameras(cameras: Cameras, names: Sequence[str], *, by_order: bool = False,
+                 source: str = "the calibration", target: str = "the keypoints") -> tuple[Cameras, str]:
+    """The calibration's cameras for `names`, in their order and renamed after them (`pair_names`' rule), and the
+    pairing line (empty when the names were equal)."""
+    chosen, how = pair_names(cameras.names, names, by_order=by_order, source=source, target=target)
+    picked = cameras.select(chosen)
+    return Cameras(tuple(str(n) for n in names), picked.image_size, picked.K, picked.dist, picked.R, picked.t), how
+
+
+def match_cameras(cameras: Cameras, keypoints: Keypoints, *, by_order: bool = False) -> Cameras:
+    """The calibration's cameras in the order of the keypoint file's `camera_names`, renamed after them: paired by
+    `pair_names`' rule (equal names, names equal once normalised, or with `by_order` by position).
+
+    Raises:
+        ValueError: cameras that do not pair (both lists named), or differing counts with `by_order`.
+    """
+    return pair_cameras(cameras, keypoints.camera_names, by_order=by_order)[0]
 
 
 def check_image_sizes(cameras: Cameras, sizes) -> list[str]:

@@ -1,12 +1,12 @@
-"""OpenPose-style keypoint layouts (BODY_25 + hands + face 70, HALPE_26, COCO-17, COCO-WholeBody-133) -> MediaPipe
-Holistic landmark correspondences.
+"""OpenPose-style keypoint layouts (BODY_25 + hands + face 70, BODY_25B, OpenPose COCO-18, HALPE_26, COCO-17,
+COCO-WholeBody-133, BlazePose-33) -> MediaPipe Holistic landmark correspondences.
 
 Sources: OpenPose's output doc (doc/02_output.md: BODY_25, hand and face keypoint orders), the HALPE full-body and
 COCO-WholeBody keypoint definitions (as used by RTMPose / mmpose and Pose2Sim's `skeletons.py`), MediaPipe's Pose
 (33), Hand (21) and Face Mesh (468 + 10 iris) landmark definitions, and the widely used iBUG-68 -> Face Mesh index
 list. "Left"/"right" are the subject's own in all of them.
 
-HALPE_26, COCO-17 and COCO-WholeBody-133 (`LAYOUTS` at the end) map by keypoint name: nose, eyes, ears, shoulders,
+BODY_25B, OpenPose COCO-18, HALPE_26, COCO-17 and COCO-WholeBody-133 (`LAYOUTS` at the end) map by keypoint name: nose, eyes, ears, shoulders,
 elbows, wrists, hips, knees and ankles to the MediaPipe landmark of the same name; heels to heels and big toes to
 foot index where the layout has them; COCO-WholeBody's iBUG-68 face block and hands like OpenPose's face and hands.
 The full table, per layout: docs/formats.md.
@@ -92,6 +92,19 @@ BODY_FROM_COCO17 = {0: 0, 2: 1, 5: 2, 7: 3, 8: 4, 11: 5, 12: 6, 13: 7, 14: 8, 15
 BODY_FROM_HALPE26 = {**BODY_FROM_COCO17, 29: 24, 30: 25, 31: 20, 32: 21}
 """MediaPipe Pose index -> HALPE_26 index: COCO-17's, plus heels 24 / 25 and big toes 20 / 21 as foot index.
 HALPE's head 17, neck 18, hip 19 and small toes 22 / 23 have no MediaPipe counterpart."""
+BODY_FROM_BODY25B = {**BODY_FROM_COCO17, 29: 21, 30: 24, 31: 19, 32: 22}
+"""MediaPipe Pose index -> OpenPose BODY_25B index. BODY_25B's 0-16 are COCO-17's (nose, left / right eye, ear,
+shoulder, elbow, wrist, hip, knee, ankle), then 17 neck, 18 head top, 19-21 left big toe, small toe, heel, 22-24 the
+right's (Pose2Sim's skeletons.py; OpenPose's experimental body_25b model). Heels 21 / 24, big toes 19 / 22 as foot
+index; neck, head top and small toes have no MediaPipe counterpart."""
+BODY_FROM_COCO18 = {0: 0, 2: 15, 5: 14, 7: 17, 8: 16, 11: 5, 12: 2, 13: 6, 14: 3, 15: 7, 16: 4, 23: 11, 24: 8,
+                    25: 12, 26: 9, 27: 13, 28: 10}
+"""MediaPipe Pose index -> OpenPose COCO-18 index (0 nose, 1 neck, 2-4 right shoulder, elbow, wrist, 5-7 the left's,
+8-10 right hip, knee, ankle, 11-13 the left's, 14 / 15 right / left eye, 16 / 17 right / left ear: OpenPose's
+doc/02_output.md and Pose2Sim's skeletons.py `COCO`). The neck has no MediaPipe counterpart."""
+NUM_BLAZEPOSE = 33
+BODY_FROM_BLAZEPOSE = {index: index for index in range(NUM_BLAZEPOSE)}
+"""BlazePose (Pose2Sim's `BLAZEPOSE`, MediaPipe Pose's 33 landmarks written as OpenPose JSON): the identity."""
 BODY_FROM_COCO133 = {**BODY_FROM_COCO17, 29: 19, 30: 22, 31: 17, 32: 20}
 """MediaPipe Pose index -> COCO-WholeBody index: COCO-17's, plus heels 19 / 22 and big toes 17 / 20 (small toes
 18 / 21 dropped)."""
@@ -102,7 +115,7 @@ class KeypointLayout:
     """Where one OpenPose-style layout's `pose_keypoints_2d` keeps each Holistic part."""
 
     name: str
-    """The layout's name as Pose2Sim spells it (BODY_25, HALPE_26, COCO_17, COCO_133)."""
+    """The layout's name as Pose2Sim spells it (BODY_25, BODY_25B, COCO, HALPE_26, COCO_17, COCO_133, BLAZEPOSE)."""
     num_keypoints: int
     """Keypoints in `pose_keypoints_2d` (x, y, confidence each)."""
     body: dict[int, int]
@@ -122,5 +135,18 @@ LAYOUTS = {
     "coco17": KeypointLayout("COCO_17", 17, BODY_FROM_COCO17),
     "coco133": KeypointLayout("COCO_133", 133, BODY_FROM_COCO133, face_start=23, left_hand_start=91,
                               right_hand_start=112),
+    "body25b": KeypointLayout("BODY_25B", NUM_BODY25, BODY_FROM_BODY25B),
+    "coco18": KeypointLayout("COCO", 18, BODY_FROM_COCO18),
+    "blazepose": KeypointLayout("BLAZEPOSE", NUM_BLAZEPOSE, BODY_FROM_BLAZEPOSE),
 }
-"""The layouts `load_openpose` reads, by the name its `layout` argument takes; told apart by their keypoint counts."""
+"""The layouts `load_openpose` reads, by the name its `layout` argument takes. Told apart by their keypoint counts,
+except BODY_25 and BODY_25B (25 each): those by Pose2Sim's Config.toml, else by the anatomy
+(`smplx_jax.io._openpose_layout`)."""
+
+POSE2SIM_MODELS = {"BODY_25": "body25", "BODY_25B": "body25b", "COCO": "coco18", "HALPE_26": "halpe26",
+                   "BODY_WITH_FEET": "halpe26", "COCO_17": "coco17", "BODY": "coco17", "COCO_133": "coco133",
+                   "COCO_133_WRIST": "coco133", "WHOLE_BODY": "coco133", "WHOLE_BODY_WRIST": "coco133",
+                   "BLAZEPOSE": "blazepose"}
+"""Pose2Sim's Config.toml `[pose] pose_model` (upper-cased) -> layout name here. Pose2Sim >= 0.9 spells RTMLib's
+models Body_with_feet (HALPE_26), Whole_body / Whole_body_wrist (COCO_133) and Body (COCO_17). Its BODY_135, MPII,
+HALPE_68 / HALPE_136 and animal models are not read (no mapping onto Holistic checked on real files)."""

@@ -1,11 +1,14 @@
-"""What OpenPose-style JSON does not record, found beside it: image sizes and frame rate from a Pose2Sim project.
+"""What OpenPose-style JSON does not record, found beside it: image sizes, frame rate and layout from a Pose2Sim
+project.
 
-A Pose2Sim project holds `pose/<video>_json/` (the keypoints), `videos/<video>.<ext>` and `calibration/*.toml`,
-and a `Config.toml` whose `[project] frame_rate` is a number or "auto" (from the videos). For a pose folder
-`P`, the project is `P`'s parent (or `P` itself when it holds the camera folders' `pose/`). Image sizes come from the
-videos named after the camera folders (OpenCV), else from the calibration in `calibration/` (any format
-`load_cameras` reads) with as many cameras (taken in order, as Pose2Sim pairs them; several must agree); the frame
-rate from the videos, else from Config.toml.
+A Pose2Sim trial holds `pose/<video>_json/` (the keypoints; `pose-associated/` after its person association),
+`videos/<video>.<ext>` and `calibration/*.toml`, and a `Config.toml`. In a batch session the trial's Config.toml
+inherits from the participant's one folder up and the session's two folders up, as Pose2Sim reads them: each key
+set deeper wins (`project_config`). `[project] frame_rate` is a number or "auto" (from the videos), `[pose]
+pose_model` the layout. For a pose folder `P`, the trial is `P`'s parent. Image sizes come from the videos named
+after the camera folders (OpenCV), else from a calibration in `calibration/` (any format `load_cameras` reads) with
+as many cameras (taken in order, as Pose2Sim pairs them; several must agree); the frame rate from the videos, else
+from Config.toml.
 """
 
 from __future__ import annotations
@@ -59,18 +62,68 @@ def _calibration_sizes(folder: Path, num_cameras: int) -> np.ndarray | None:
     return found[0] if len(found) == 1 or (found and all(np.array_equal(found[0], f) for f in found)) else None
 
 
-def _config_fps(path: Path) -> float | None:
-    if not path.is_file():
+CONFIG_NAME = "Config.toml"
+CONFIG_LEVELS = 3
+"""Config.toml files read at most: the trial's, its participant's and its session's (Pose2Sim's batch layout)."""
+
+
+def config_files(trial: Path) -> list[Path]:
+    """The Config.toml files that a Pose2Sim trial reads, deepest (the trial's) first: the trial's, then each folder
+    up that holds one, up to `CONFIG_LEVELS`; the walk stops at the first folder without one."""
+    found: list[Path] = []
+    for folder in [trial, *trial.parents][:CONFIG_LEVELS]:
+        if not (folder / CONFIG_NAME).is_file():
+            break
+        found.append(folder / CONFIG_NAME)
+    return found
+
+
+def _merge(base: dict, over: dict) -> dict:
+    merged = dict(base)
+    for key, value in over.items():
+        merged[key] = _merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) \
+            else value
+    return merged
+
+
+def project_config(trial: Path) -> tuple[dict, dict[tuple[str, str], Path]]:
+    """The merged Config.toml of a Pose2Sim trial (session < participant < trial), and for each `(section, key)` of
+    the top-level sections the file that set it. Unreadable files are skipped (a reader needs only a few keys)."""
+    merged: dict = {}
+    origin: dict[tuple[str, str], Path] = {}
+    for path in reversed(config_files(trial)):
+        try:
+            data = tomllib.loads(path.read_text())
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError):
+            continue
+        merged = _merge(merged, data)
+        for section, values in data.items():
+            if isinstance(values, dict):
+                origin.update({(section, key): path for key in values})
+    return merged, origin
+
+
+def config_value(trial: Path, section: str, key: str):
+    """`(value, Config.toml that set it)` for Pose2Sim's `[section] key` in the trial's merged config, or None."""
+    merged, origin = project_config(trial)
+    values = merged.get(section)
+    if not isinstance(values, dict) or key not in values:
         return None
-    try:
-        rate = tomllib.loads(path.read_text()).get("project", {}).get("frame_rate")
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError):
-        return None
+    return values[key], origin[(section, key)]
+
+
+def _config_fps(trial: Path) -> float | None:
+    found = config_value(trial, "project", "frame_rate")
+    rate = None if found is None else found[0]
     return float(rate) if isinstance(rate, (int, float)) and not isinstance(rate, bool) and rate > 0 else None
 
 
-def find_video_info(camera_folders: list[Path], names: list[str]) -> tuple[np.ndarray, float]:
+def find_video_info(camera_folders: list[Path], names: list[str], *, calibration_sizes: np.ndarray | None = None,
+                    image_size=None, fps: float | None = None) -> tuple[np.ndarray, float]:
     """`(image_size (C, 2), fps)` for the cameras of `camera_folders`, found in the Pose2Sim project around them.
+
+    `calibration_sizes` (C, 2), from the calibration the caller pairs with these cameras, serve when neither videos
+    nor a calibration beside the folder give sizes. A given `image_size` or `fps` wins and is not looked for.
 
     Raises ValueError saying where it looked and how to pass the values instead.
     """
@@ -80,21 +133,27 @@ def find_video_info(camera_folders: list[Path], names: list[str]) -> tuple[np.nd
     videos = [_video(project / "videos", stem) for stem in stems]
     infos = [_video_info(video) if video is not None else None for video in videos]
     sizes: np.ndarray | None = None
-    fps: float | None = None
+    given_fps = fps
     if all(info is not None for info in infos):
         sizes = np.array([info[0] for info in infos if info is not None], dtype=np.int64)
         rates = [info[1] for info in infos if info is not None and info[1] > 0]
         fps = float(np.median(rates)) if rates else None
+    if image_size is not None:
+        sizes = np.asarray(image_size, dtype=np.int64)
+    if given_fps is not None:
+        fps = given_fps
     if sizes is None:
         sizes = _calibration_sizes(project / "calibration", len(camera_folders))
+    if sizes is None and calibration_sizes is not None:
+        sizes = np.asarray(calibration_sizes, dtype=np.int64)
     if fps is None:
-        fps = _config_fps(project / "Config.toml")
+        fps = _config_fps(project)
     if sizes is None or fps is None:
         missing = [what for what, value in (("image size", sizes), ("frame rate", fps)) if value is None]
         raise ValueError(
             f"{pose_folder}: {' and '.join(missing)} of cameras {names} unknown: OpenPose-style JSON does not record "
             f"them, and none was found beside it (videos {project / 'videos'}/<camera>{VIDEO_SUFFIXES[0]} named after "
             f"the camera folders {stems}, a calibration with {len(names)} cameras in {project / 'calibration'}, "
-            f"[project] frame_rate in {project / 'Config.toml'}); put the videos there, or pass image_size=(w, h) "
-            f"and fps= to load_openpose")
+            f"[project] frame_rate in {project / CONFIG_NAME} or the Config.toml of its participant or session); put "
+            f"the videos there, or pass image_size=(w, h) and fps= to load_openpose (--image-size WxH and --fps)")
     return sizes, fps

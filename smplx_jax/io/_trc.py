@@ -74,3 +74,39 @@ def save_trc(path, *, marker_names, positions, fps: float, up_axis: str = "z", u
                     up_axis=up_axis, units=units, start_frame=start_frame)
     with atomic_write(path) as temp:
         temp.write_text(text)
+
+
+def load_trc(path) -> tuple[list[str], np.ndarray, float]:
+    """`(marker names, positions (F, M, 3) in metres as the file's axes, frame rate)` of a TRC file (Pose2Sim's,
+    OpenSim's, ours); empty cells are NaN. Pose2Sim writes Y-up: its (X, Y, Z) is a Z-up world's (y, z, x).
+
+    Raises ValueError naming the file and the line that does not follow the layout above.
+    """
+    path = Path(path)
+    lines = path.read_text().splitlines()
+    if len(lines) < 6 or not lines[0].startswith("PathFileType"):
+        raise ValueError(f"{path}: not a TRC file (line 1 {lines[0][:40] if lines else ''!r}); expected "
+                         "'PathFileType 4 (X/Y/Z) ...' and four more header lines")
+    keys, values = lines[1].split("\t"), lines[2].split("\t")
+    header = dict(zip((k.strip() for k in keys), (v.strip() for v in values)))
+    try:
+        fps = float(header["DataRate"])
+        scale = UNITS[header.get("Units", "m")]
+    except (KeyError, ValueError):
+        raise ValueError(f"{path}: line 3: DataRate {header.get('DataRate')!r} and Units {header.get('Units')!r}; "
+                         f"expected a number and one of {list(UNITS)}") from None
+    names = [cell.strip() for cell in lines[3].split("\t")[2:] if cell.strip()]
+    rows = []
+    for number, line in enumerate(lines[5:], start=6):
+        cells = line.split("\t")
+        if not line.strip():
+            continue
+        try:
+            numbers = [float(cell) if cell.strip() else np.nan for cell in cells[2:2 + 3 * len(names)]]
+        except ValueError:
+            raise ValueError(f"{path}: line {number}: not numbers; expected x, y, z for {len(names)} markers") \
+                from None
+        numbers += [np.nan] * (3 * len(names) - len(numbers))
+        rows.append(numbers)
+    positions = np.asarray(rows, np.float64).reshape(len(rows), len(names), 3) / scale
+    return names, positions, fps
