@@ -136,7 +136,7 @@ def test_camera_names_not_in_calibration(demo, tmp_path):
                          cameras.t), tmp_path / "calib.json")
     code, _, stderr = run_cli(["fit", "--calib", str(tmp_path / "calib.json"),
                                "--keypoints", str(demo["folder"] / "keypoints.npz"), "--out", str(tmp_path / "out")])
-    _one_error_line(code, stderr, "cam01", "not in the calibration", "by_order")
+    _one_error_line(code, stderr, "cam01", "do not pair with those of the calibration", "--by-order")
 
 
 @pytest.mark.parametrize("frames", ["5:500", "8:3", "x:4", "-2:4", "12:"])

@@ -254,7 +254,7 @@ CASES = [
     ("fit: calibration not a rotation", "fit --calib {i}/not_rotation.json --keypoints {i}/keypoints.npz --out {o}/f",
      ["not_rotation.json", "'R' is not a rotation"]),
     ("fit: cameras not in the calibration", "fit --calib {i}/scene.toml --keypoints {i}/keypoints.npz --out {o}/f",
-     ["['cam01', 'cam02', 'cam03'] are not in the calibration"]),
+     ["['cam01', 'cam02', 'cam03'] do not pair with those of the calibration"]),
     ("fit: --by-order with other counts", "fit --calib {i}/calib.json --keypoints {i}/keypoints.npz --out {o}/f "
      "--by-order", ["4 cameras", "3"]),
     ("fit: --model not a model", "fit --calib {i}/calib.json --keypoints {i}/keypoints.npz --out {o}/f "
@@ -268,7 +268,7 @@ CASES = [
     ("run: camera twice", "run --calib {i}/calib.json --videos {i}/cam01.mp4 {i}/slow/cam01.mp4 --out {o}/r",
      ["['cam01'] repeat"]),
     ("run: videos not in the calibration", "run --calib {i}/scene.toml --videos {i}/cam01.mp4 {i}/cam02.mp4 "
-     "--out {o}/r", ["videos ['cam01', 'cam02']", "not in the calibration"]),
+     "--out {o}/r", ["videos (file names without suffix) ['cam01', 'cam02']", "do not pair"]),
     ("run: video not a video", "run --calib {i}/calib.json --videos {i}/cam01.mp4 {i}/broken/cam02.mp4 --out {o}/r",
      ["cam02.mp4' could not be opened"]),
     ("run: --out a file", "run --calib {i}/calib.json --videos {i}/cam01.mp4 {i}/cam02.mp4 --out {i}/afile",

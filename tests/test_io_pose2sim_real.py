@@ -118,7 +118,7 @@ def test_ambiguous_layout_is_refused(tmp_path):
             people = [{"pose_keypoints_2d": points.ravel().tolist()}]
             (folder / f"{camera}.{frame:04d}.json").write_text(json.dumps({"people": people}))
     with pytest.raises(ValueError, match=r"25 keypoints per person fit layouts \['BODY_25', 'BODY_25B'\] .*none is "
-                                         r"plausible.*--keypoint-layout body25 or body25b"):
+                                         r"under 0.6 and 2 times below the other.*--keypoint-layout body25 or body25b"):
         read_openpose(tmp_path, fps=30, image_size=(1000, 1000))
 
 

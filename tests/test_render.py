@@ -319,7 +319,7 @@ def test_render_command_pairs_videos_by_order_and_names(scene, tmp_path, capsys)
     args = _render_args(scene, "--png", str(tmp_path / "a.png"))
     args[args.index("--videos") + 1 : args.index("--videos") + 3] = map(str, renamed)
     assert cli.main(args) == 2  # names that are not the fit's: refused without --by-order, as `fit` does
-    assert "cannot pair 2 videos ['cam0', 'cam1'] with the fit's cameras" in capsys.readouterr().err
+    assert "the videos (file names without suffix) ['cam0', 'cam1'] do not pair with those of the fit" in capsys.readouterr().err
     assert cli.main([*args, "--by-order"]) == 0
     assert cli.main(_render_args(scene, "--png", str(tmp_path / "b.png"))) == 0  # by name
 
@@ -352,7 +352,7 @@ def test_render_command_unpairable_videos(scene, tmp_path, capsys):
     shutil.copy(scene["videos"][0], extra)
     args.insert(args.index("--videos") + 1, str(extra))  # three videos, one not named after a camera
     assert cli.main(args) == 2
-    assert "cannot pair 3 videos ['extra', 'front', 'side'] with the fit's cameras" in capsys.readouterr().err
+    assert "the videos (file names without suffix) ['extra', 'front', 'side'] do not pair with those of the fit" in capsys.readouterr().err
     twice = _render_args(scene, "--png", str(tmp_path / "a.png"))
     twice[twice.index("--videos") + 2] = twice[twice.index("--videos") + 1]
     assert cli.main(twice) == 2

@@ -81,15 +81,15 @@ def test_render_by_order_like_fit(rig, tmp_path, capsys):
     from smplx_jax.cli._render import render_fit
 
     cameras = rig["cameras"]
-    renamed = Cameras(tuple(f"int_{name}_img" for name in cameras.names), cameras.image_size, cameras.K,
-                      cameras.dist, cameras.R, cameras.t)  # a Pose2Sim calibration's section names
+    renamed = Cameras(tuple(f"side_{name}" for name in cameras.names), cameras.image_size, cameras.K,
+                      cameras.dist, cameras.R, cameras.t)  # names that do not pair (int_cam01_img would)
     calib = _calibration(rig, tmp_path, "scene.json", renamed)
-    with pytest.raises(ValueError, match=r"was made with cameras \['cam01', 'cam02', 'cam03'\].*pass --by-order"):
+    with pytest.raises(ValueError, match=r"the fit .* \['cam01', 'cam02', 'cam03'\] do not pair.*--by-order"):
         render_fit(rig["fit"], calib, rig["videos"], png=tmp_path / "a.png")
     videos = [tmp_path / f"view{i}.mp4" for i in range(3)]
     for source, target in zip(rig["videos"], videos):
         shutil.copy(source, target)
-    with pytest.raises(ValueError, match=r"cannot pair 3 videos \['view0', 'view1', 'view2'\]"):
+    with pytest.raises(ValueError, match=r"videos \(file names without suffix\) \['view0', 'view1', 'view2'\] do not pair"):
         render_fit(rig["fit"], rig["calib"], videos, png=tmp_path / "a.png")
     args = ["render", "--fit", str(rig["fit"]), "--calib", str(calib), "--videos", *map(str, videos),
             "--png", str(tmp_path / "b.png"), "--by-order", "--keypoints", str(rig["keypoints"])]
@@ -101,7 +101,7 @@ def test_render_by_order_needs_the_fit_s_camera_count(rig, tmp_path):
     from smplx_jax.cli._render import render_fit
 
     calib = _calibration(rig, tmp_path, "two.json", rig["cameras"].select(rig["cameras"].names[:2]))
-    with pytest.raises(ValueError, match=r"--by-order: the calibration .* has 2 cameras .* the fit .* 3"):
+    with pytest.raises(ValueError, match=r"--by-order\): the calibration .* has 2 cameras .* the fit .* 3"):
         render_fit(rig["fit"], calib, rig["videos"], png=tmp_path / "a.png", by_order=True)
     with pytest.raises(ValueError, match=r"--by-order: 2 videos .* for the fit's 3 cameras"):
         render_fit(rig["fit"], rig["calib"], rig["videos"][:2], png=tmp_path / "a.png", by_order=True)

@@ -123,7 +123,7 @@ def test_view_refuses_a_calibration_that_is_not_the_fit_s(rig, tmp_path):
     cameras = rig["cameras"]
     other = Cameras(("a", "b", "c"), cameras.image_size, cameras.K, cameras.dist, cameras.R, cameras.t)
     save_cameras(other, tmp_path / "other.json")
-    with pytest.raises(ValueError, match=r"has cameras \['a', 'b', 'c'\], but the fit .* was made with cameras"):
+    with pytest.raises(ValueError, match=r"the fit .* do not pair with those of the calibration .* \['a', 'b', 'c'\]"):
         load_view_scene(rig["fit"], calib=tmp_path / "other.json")
     assert load_view_scene(rig["fit"], calib=tmp_path / "other.json", by_order=True).cameras.names == cameras.names
     with pytest.raises(ValueError, match="--keypoints-start -1"):
@@ -199,7 +199,7 @@ def test_view_scene_reads_the_videos_into_the_frusta(rig, tmp_path):
     first = scene.read_image(0, 0)  # a seek back
     assert abs(int(first[100, 100, 0]) - 0) <= 6
     slow = [write(tmp_path / f"slow_{name}.mp4", 24.0, 0) for name in names]
-    with pytest.raises(ValueError, match="cannot pair 3 videos"):
+    with pytest.raises(ValueError, match="videos .* do not pair"):
         load_view_scene(rig["fit"], videos=slow)
     renamed = [tmp_path / f"{name}.mp4" for name in names]
     for source, target in zip(slow, renamed):

@@ -4,9 +4,9 @@ anatomy.
 Two layouts share a count: BODY_25 and BODY_25B (25 keypoints each). They differ in where the neck is: BODY_25's
 index 1 is the neck, halfway between its shoulders 2 and 5, and 8 the mid-hip, halfway between its hips 9 and 12;
 BODY_25B's 17 is the neck, halfway between its shoulders 5 and 6 (its 1 and 2 are the eyes). Each layout's
-`MIDPOINT_TESTS` are measured on every confident person of the files; a layout is plausible when the median
-distance from the point to the midpoint of its pair, divided by the pair's distance, stays under
-`MIDPOINT_TOLERANCE`. One plausible layout is taken; none or several is refused, naming them.
+`MIDPOINT_TESTS` are measured on every confident person of the files: the median distance from the point to the
+midpoint of its pair, divided by the pair's distance. A layout is taken when its residual is under
+`MIDPOINT_TOLERANCE` and at most 1 / `MIDPOINT_MARGIN` of every other's; otherwise the reader refuses, naming them.
 """
 
 from __future__ import annotations
@@ -16,12 +16,16 @@ import numpy as np
 from smplx_jax.io._openpose_table import LAYOUTS, POSE2SIM_MODELS, KeypointLayout
 
 MIDPOINT_TESTS = {"body25": ((1, 2, 5), (8, 9, 12)), "body25b": ((17, 5, 6),)}
-"""Layout -> (point, pair a, pair b) triples where the point is the midpoint of the pair (neck between the shoulders,
+"""Layout -> (point, pair a, pair b) triples, measured on the most confident person of each file, where the point is the midpoint of the pair (neck between the shoulders,
 mid-hip between the hips), in that layout's indices."""
-MIDPOINT_TOLERANCE = 0.35
-"""Largest median |point - (a + b) / 2| / |a - b| of a plausible layout. On Pose2Sim's real BODY_25B demo files the
-neck sits 0.19 shoulder widths off the shoulders' midpoint (above the shoulder line), and the same files read as
-BODY_25 give 0.59 (its "neck" and "mid-hip" are an eye and an elbow there)."""
+MIDPOINT_TOLERANCE = 0.6
+"""Largest median |point - (a + b) / 2| / |a - b| of the layout taken. On Pose2Sim's real BODY_25B demo files the
+neck sits 0.19-0.46 shoulder widths off the shoulders' midpoint (above the shoulder line; more in the trials with a
+second person), and the same files read as BODY_25 give 0.59-1.11 (its "neck" and "mid-hip" are an eye and an elbow
+there)."""
+MIDPOINT_MARGIN = 2.0
+"""The layout taken has a residual at most 1 / MIDPOINT_MARGIN of every other candidate's (2.3-3.1 on those files;
+random points give about 1.3)."""
 MIN_CONFIDENCE = 0.3
 """Keypoints below this confidence are left out of the anatomy test."""
 
@@ -86,13 +90,14 @@ def choose_layout(num_keypoints: int, poses: np.ndarray, *, where: str,
     if len(candidates) == 1:
         return LAYOUTS[candidates[0]], f"{num_keypoints} keypoints{note}"
     residuals = {name: midpoint_residual(poses, MIDPOINT_TESTS[name]) for name in candidates}
-    plausible = [name for name in candidates if residuals[name] <= MIDPOINT_TOLERANCE]
+    plausible = [name for name in candidates if residuals[name] <= MIDPOINT_TOLERANCE
+                 and all(MIDPOINT_MARGIN * residuals[name] <= residuals[other] for other in candidates if other != name)]
     measured = ", ".join(f"{LAYOUTS[name].name} {residuals[name]:.2f}" for name in candidates)
     if len(plausible) != 1:
-        verdict = "several are plausible" if plausible else "none is plausible"
+        verdict = f"none is under {MIDPOINT_TOLERANCE} and {MIDPOINT_MARGIN:g} times below the other"
         raise ValueError(f"{where}: {num_keypoints} keypoints per person fit layouts "
                          f"{[LAYOUTS[name].name for name in candidates]} and the anatomy cannot tell them apart "
-                         f"({verdict}: neck-between-shoulders residual {measured}, expected <= {MIDPOINT_TOLERANCE}); "
+                         f"(neck-between-shoulders residual {measured}: {verdict}); "
                          f"name it: --keypoint-layout {' or '.join(candidates)} (layout= in load_openpose), or "
                          f"[pose] pose_model in the project's Config.toml{note}")
     return LAYOUTS[plausible[0]], f"anatomy (neck-between-shoulders residual {measured}){note}"
