@@ -60,6 +60,8 @@ class SessionOptions:
     config: Any
     """FitConfig."""
     model: str | None = None
+    gender: str | None = None
+    """--gender (None: the bundled neutral model, or the --model file's own)."""
     by_order: bool = False
     glb: bool = False
     bvh: bool = False
@@ -68,11 +70,11 @@ class SessionOptions:
 
 
 @functools.cache
-def _model(path: str | None):
+def _model(path: str | None, gender: str | None = None):
     """The body model, loaded once per worker process."""
     import smplx_jax
 
-    return smplx_jax.load_model(path)
+    return smplx_jax.load_model(path, gender=gender)
 
 
 def fit_session(session, folder: Path, *, options: SessionOptions) -> dict:
@@ -96,7 +98,7 @@ def fit_session(session, folder: Path, *, options: SessionOptions) -> dict:
         keypoints = detect_cached(list(inputs.videos), folder, frames=(None, None), quiet=True, command="batch")
         cameras = fit_cameras(calibration, keypoints, by_order=options.by_order, command="batch")
         start, detect_s = 0, time.perf_counter() - began
-    model = _model(options.model)
+    model = _model(options.model, options.gender)
     offsets = load_landmark_offsets(options.landmarks_from, model)
     fitted = fit_and_write(model, cameras, keypoints, options.config, folder, frame_start=start, glb=options.glb,
                            quiet=True, landmark_offsets=offsets)
@@ -135,9 +137,11 @@ def run(args: argparse.Namespace) -> int:
     from smplx_jax.batch import (DONE, FAILED, Resources, choose_engine, find_sessions, manifest_path, plan_batch,
                                  read_manifest, run_batch)
     from smplx_jax.cli._fit import fit_config
+    from smplx_jax.cli._gender import gender_option
     from smplx_jax.cli._pipeline import check_out_dir
 
     config = fit_config(args)
+    gender = gender_option(args)
     engine = choose_engine(args.engine, args.address)
     resources = Resources(cpus=args.cpus_per_session, gpus=args.gpus_per_session)
     if args.workers is not None and args.workers < 1:
@@ -159,8 +163,8 @@ def run(args: argparse.Namespace) -> int:
           + (f"; {', '.join(skipped)}" if skipped else ""))
     chosen = [*plan.run, *plan.done, *plan.failed]
     if plan.run:
-        options = SessionOptions(config=config, model=args.model, by_order=args.by_order, glb=args.glb,
-                                 bvh=args.bvh, trc=args.trc, landmarks_from=args.landmarks_from)
+        options = SessionOptions(config=config, model=args.model, gender=gender, by_order=args.by_order,
+                                 glb=args.glb, bvh=args.bvh, trc=args.trc, landmarks_from=args.landmarks_from)
         run_batch(plan.run, functools.partial(fit_session, options=options), args.out, engine=engine,
                   address=args.address, workers=args.workers, resources=resources,
                   cache_dir=str(args.cache_dir) if args.cache_dir else None, quiet=args.quiet,

@@ -11,6 +11,8 @@ HELP = "Compare a fit with ground truth: MPJPE, PA-MPJPE, PVE, acceleration erro
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from smplx_jax.cli._gender import add_gender_option
+
     parser.add_argument("--fit", required=True, type=Path, help="fit .npz with joints (F,127,3), optionally vertices")
     parser.add_argument("--gt", required=True, type=Path, help="ground truth .npz with joints (F,J,3) in metres")
     parser.add_argument("--gt-units", choices=("m", "mm"), default="m",
@@ -22,6 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, default=None, help="frame rate (default: the fit's or gt's 'fps')")
     parser.add_argument("--model", default=None,
                         help="model for PVE when the fit has parameters but no vertices (default: the bundled one)")
+    add_gender_option(parser, reads_fit=True)
 
 
 def _load_arrays(path: Path, role: str) -> dict:
@@ -45,11 +48,12 @@ def _fit_vertices(args: argparse.Namespace, fit: dict, gt: dict):
         return fit.get("vertices")
     if "global_orient" not in fit:
         return None
+    from smplx_jax.cli._gender import gender_option
     from smplx_jax.cli._posing import load_matching_model, pose_sequence
     from smplx_jax.io import load_fit
 
     full = load_fit(args.fit)
-    model = load_matching_model(args.model, full["params"], full, command="eval")
+    model = load_matching_model(args.model, full["params"], full, command="eval", gender=gender_option(args))
     if model.num_vertices != gt["vertices"].shape[1]:
         raise ValueError(
             f"{args.gt}: vertices have V={gt['vertices'].shape[1]}, the model {model.name} has {model.num_vertices}; "
@@ -73,8 +77,10 @@ def run(args: argparse.Namespace) -> int:
 
     from smplx_jax.evaluation import check_finite, evaluate, format_table, ground_truth_in_metres
 
+    from smplx_jax.cli._gender import gender_option
     from smplx_jax.cli._pipeline import check_out_file
 
+    gender_option(args)  # a bad --gender fails before any work
     for path, option in ((args.json, "--json"), (args.plot, "--plot")):  # before any work
         if path is not None:
             check_out_file(path, option)

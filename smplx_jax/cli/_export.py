@@ -10,10 +10,13 @@ HELP = ("Export a fit (fit.npz) for other tools: --bvh (animation packages), --t
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from smplx_jax.cli._gender import add_gender_option
+
     parser.add_argument("fit", type=Path, metavar="FIT", help="fit.npz from `smplx-jax fit`")
     parser.add_argument("--model", default=None,
                         help="the body model the fit was made with (default: the bundled open model; its SHA-256 is "
                              "checked against the fit's)")
+    add_gender_option(parser, reads_fit=True)
     parser.add_argument("--bvh", type=Path, default=None, metavar="OUT.bvh",
                         help="BVH: 55-joint skeleton (fingers included) from the fitted shape, rotations per frame")
     parser.add_argument("--trc", type=Path, default=None, metavar="OUT.trc",
@@ -30,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from smplx_jax.cli._gender import gender_option
     from smplx_jax.cli._pipeline import check_out_file
     from smplx_jax.io import (load_fit, load_fit_model, save_fit_bvh, save_fit_glb, save_fit_joints_trc,
                               save_fit_landmarks_trc)
@@ -37,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     outputs = {"--bvh": args.bvh, "--trc": args.trc, "--trc-landmarks": args.trc_landmarks, "--glb": args.glb}
     if all(path is None for path in outputs.values()):
         raise ValueError(f"nothing to export: give at least one of {', '.join(outputs)}")
+    gender = gender_option(args)
     if args.units == "cm" and (args.trc or args.trc_landmarks):
         raise ValueError("--units cm: TRC files are in m or mm (OpenSim reads both); pick one of those")
     chosen = {option: path for option, path in outputs.items() if path is not None}
@@ -51,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         save_fit_joints_trc(args.trc, fit, up_axis=args.up, units=args.units)
         written.append(args.trc)
     if args.bvh or args.trc_landmarks or args.glb:
-        model = load_fit_model(fit, args.model)
+        model = load_fit_model(fit, args.model, gender=gender)
         if args.bvh:
             save_fit_bvh(args.bvh, fit, model, up_axis=args.up, units=args.units)
             written.append(args.bvh)

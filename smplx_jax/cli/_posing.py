@@ -9,9 +9,13 @@ FORWARD_CHUNK = 32
 """Frames posed per forward call (bounds memory: the full mesh is 10475 x 3 floats per frame)."""
 
 
-def load_matching_model(path, params: dict, fit: dict, *, command: str):
-    """The body model with the betas/expression/hand-pose sizes the fit's parameters have."""
+def load_matching_model(path, params: dict, fit: dict, *, command: str, gender: str | None = None):
+    """The body model with the betas/expression/hand-pose sizes the fit's parameters have: the file ``path``, else
+    the bundled one of ``gender`` (default: the gender the fit records)."""
     import smplx_jax
+
+    if gender is None and path is None:
+        gender = fit.get("gender")
 
     hands = params["left_hand_pose"]
     use_pca = hands.ndim == 2
@@ -19,7 +23,7 @@ def load_matching_model(path, params: dict, fit: dict, *, command: str):
                "use_pca": use_pca}
     if use_pca:
         options["num_pca_comps"] = hands.shape[1]
-    model = smplx_jax.load_model(path, **options)
+    model = smplx_jax.load_model(path, gender=gender, **options)
     if fit["model_sha256"] and model.sha256 != fit["model_sha256"]:
         print(f"smplx-jax {command}: warning: the fit was made with model {fit['model_name']} "
               f"(sha256 {fit['model_sha256'][:12]}…), posing with {model.name} ({model.sha256[:12]}…); "

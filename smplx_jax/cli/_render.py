@@ -40,7 +40,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pair the calibration's cameras and the videos with the fit's cameras by position "
                              "(as `fit --by-order` did), not by name")
     parser.add_argument("--out", type=Path, default=None, help="overlay video to write (.mp4, H.264)")
+    from smplx_jax.cli._gender import add_gender_option
+
     parser.add_argument("--model", default=None, help="SMPL-X model file used for the fit (default: the bundled one)")
+    add_gender_option(parser, reads_fit=True)
     parser.add_argument("--frame", type=int, default=0, help="fit frame for --png (default 0)")
     parser.add_argument("--png", type=Path, default=None, help="also write this frame as a still PNG")
     parser.add_argument("--wireframe", action="store_true", help="draw mesh edges instead of a shaded surface")
@@ -155,7 +158,7 @@ def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | No
                frame: int = 0, model: str | None = None, keypoints: Path | None = None, keypoints_start: int = 0,
                start: int | None = None, by_order: bool = False, wireframe: bool = False, alpha: float = 0.6,
                max_width: int = 1920, columns: int | None = None, workers: int | None = None,
-               report: Path | None = None, quiet: bool = False) -> RenderSummary:
+               report: Path | None = None, quiet: bool = False, gender: str | None = None) -> RenderSummary:
     """Draw a fit over its videos: an H.264 .mp4 of every fit frame (`out`) and/or one frame as a PNG (`png`).
 
     The calibration and the videos are paired with the fit's cameras as `fit` paired them (by name, or by position
@@ -167,6 +170,7 @@ def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | No
         fit: `fit.npz`. calib: its calibration. videos: the videos of (some of) its cameras.
         out: the .mp4 to write. png: the still to write, of fit frame `frame`.
         model: the body model file the fit used (default the bundled one).
+        gender: which bundled model without `model` (default: the gender the fit records).
         keypoints: a keypoint file whose detections are drawn and the calibration checked against;
             `keypoints_start` is the video frame of its frame 0.
         start: the video frame of the fit's frame 0 (default: the fit's `extra/frame_index`, else 0).
@@ -220,7 +224,7 @@ def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | No
     # Frames to pose: those drawn, and for the check against the detections a sample over the whole fit.
     sample = np.unique(np.linspace(0, num_frames - 1, min(num_frames, CHECK_FRAMES)).round().astype(np.int64))
     posed = np.arange(first, last) if out is not None or detections is None else np.union1d(sample, [frame])
-    body = load_matching_model(model, params, fitted, command="render")
+    body = load_matching_model(model, params, fitted, command="render", gender=gender)
     window = {name: value if name == "betas" else value[posed] for name, value in params.items()}
     vertices, points, joints, has_map = pose_sequence(body, window)
     mismatch = float(np.nanmax(np.linalg.norm(joints - fitted["joints"][posed], axis=-1)))
@@ -316,11 +320,13 @@ def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | No
 
 
 def run(args: argparse.Namespace) -> int:
+    from smplx_jax.cli._gender import gender_option
+
     summary = render_fit(args.fit, args.calib, args.videos, out=args.out, png=args.png, frame=args.frame,
                          model=args.model, keypoints=args.keypoints, keypoints_start=args.keypoints_start,
                          start=args.start, by_order=args.by_order, wireframe=args.wireframe, alpha=args.alpha,
                          max_width=args.max_width, columns=args.columns, workers=args.workers, report=args.report,
-                         quiet=args.quiet)
+                         quiet=args.quiet, gender=gender_option(args))
     if summary.reprojection_px is not None:
         print("body reprojection against the detections, median px: "
               + "  ".join(f"{name} {px:.1f}" for name, px in zip(summary.views, summary.reprojection_px)))

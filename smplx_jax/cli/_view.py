@@ -35,7 +35,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "with --by-order in the fit's order)")
     parser.add_argument("--by-order", action="store_true",
                         help="pair the calibration's cameras and the videos with the fit's by position")
+    from smplx_jax.cli._gender import add_gender_option
+
     parser.add_argument("--model", default=None, help="SMPL-X model file used for the fit (default: the bundled one)")
+    add_gender_option(parser, reads_fit=True)
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to serve on (default 127.0.0.1: this machine only; 0.0.0.0 for the network)")
     parser.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
@@ -70,7 +73,7 @@ class _VideoFrames:
 
 def load_view_scene(fit: Path, *, calib: Path | None = None, keypoints: Path | None = None,
                     keypoints_start: int = 0, videos: Sequence[Path] | None = None, by_order: bool = False,
-                    model: str | None = None):
+                    model: str | None = None, gender: str | None = None):
     """The `smplx_jax.viz.ViewerScene` of a fit file: its posed meshes and joints, and, when given (or found beside
     it), the calibration paired as `fit` paired it, the triangulated detections and their rays, and the videos.
 
@@ -97,7 +100,7 @@ def load_view_scene(fit: Path, *, calib: Path | None = None, keypoints: Path | N
     num_frames = params["global_orient"].shape[0]
     frame_index = fitted["extra"].get("frame_index")
     start = int(np.asarray(frame_index).reshape(-1)[0]) if frame_index is not None and np.size(frame_index) else 0
-    body = load_matching_model(model, params, fitted, command="view")
+    body = load_matching_model(model, params, fitted, command="view", gender=gender)
     vertices, _, joints, _ = pose_sequence(body, params)
     cameras = None
     if calib is not None:
@@ -142,13 +145,14 @@ def _beside(fit: Path, what: str) -> Path | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from smplx_jax.cli._gender import gender_option
     from smplx_jax.viz import start_viewer
 
     if not 0 <= args.port < 65536:
         raise ValueError(f"--port {args.port}: expected 0..65535")
     scene = load_view_scene(args.fit, calib=args.calib, keypoints=args.keypoints,
                             keypoints_start=args.keypoints_start, videos=args.videos, by_order=args.by_order,
-                            model=args.model)
+                            model=args.model, gender=gender_option(args))
     viewer = start_viewer(scene, host=args.host, port=args.port, playing=not args.paused)
     shown = [f"{scene.num_frames} frames", "mesh", "skeleton"]
     if scene.cameras is not None:

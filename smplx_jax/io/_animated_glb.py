@@ -11,6 +11,7 @@ and the weights beyond the 8 largest per vertex. Optional morph targets (the exp
 before skinning, as SMPL-X's blend shapes are, and animated per frame by a `weights` channel on the mesh node (their
 names in the mesh's `extras.targetNames`, which Blender reads as shape-key names). The frame rate and frame count are
 recorded in `asset.extras` and the animation's `extras` (`fps`, `num_frames`); the animation's times are frame / fps.
+`asset.extras` also carries the caller's `metadata` (a fit's body model: `model_name`, `model_sha256`, `gender`).
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ def _check(name: str, array, shape: tuple) -> np.ndarray:
 
 def save_animated_glb(path, *, rest_vertices, faces, rest_joints, parents, weights, poses, transl, fps: float,
                       joint_names=None, up_axis: str = "z", max_influences: int = MAX_INFLUENCES,
-                      morph_targets=None, morph_weights=None, morph_names=None) -> None:
+                      morph_targets=None, morph_weights=None, morph_names=None, metadata=None) -> None:
     """Write a skinned, animated GLB (atomically).
 
     Args:
@@ -88,6 +89,7 @@ def save_animated_glb(path, *, rest_vertices, faces, rest_joints, parents, weigh
         morph_targets: `(T, V, 3)` rest-pose vertex offsets per unit weight (e.g. the expression directions), or None.
         morph_weights: `(F, T)` weight of each target per frame (e.g. the expression coefficients); with targets.
         morph_names: `T` target names (default `target_<i>`).
+        metadata: JSON-serialisable values added to `asset.extras` (e.g. the body model's name and gender), or None.
     """
     vertices = _check("rest_vertices", rest_vertices, (None, 3)).astype(np.float32)
     faces = _check("faces", faces, (None, 3))
@@ -175,7 +177,7 @@ def save_animated_glb(path, *, rest_vertices, faces, rest_joints, parents, weigh
     timing = {"fps": float(fps), "num_frames": len(poses)}
 
     document = {
-        "asset": {"version": "2.0", "generator": "smplx-jax", "extras": timing},
+        "asset": {"version": "2.0", "generator": "smplx-jax", "extras": {**(metadata or {}), **timing}},
         "scene": 0, "scenes": [{"nodes": [0, 1]}], "nodes": nodes,
         "meshes": [mesh],
         "skins": [{"joints": list(range(first_joint_node, first_joint_node + num_joints)),

@@ -27,11 +27,14 @@ HOLISTIC_MARKER_NAMES = (*BODY_LANDMARK_NAMES, *(f"left_hand_{n}" for n in HAND_
 FRAME_CHUNK = 64  # frames per forward pass when posing the mesh for the Holistic landmarks
 
 
-def load_fit_model(fit: dict, path=None, *, dtype=np.float32) -> SMPLXModel:
-    """The body model of `fit` (the bundled one when `path` is None) with the fit's numbers of betas and expression
-    components; ValueError when its SHA-256 is not the one the fit records."""
+def load_fit_model(fit: dict, path=None, *, gender: str | None = None, dtype=np.float32) -> SMPLXModel:
+    """The body model of `fit` (`path`, else the bundled one of `gender`, by default the fit's recorded gender) with
+    the fit's numbers of betas and expression components; ValueError when its SHA-256 is not the one the fit
+    records."""
     params = fit["params"]
-    model = load_model(path, num_betas=int(params["betas"].shape[0]),
+    if gender is None and path is None:
+        gender = fit.get("gender", "neutral")
+    model = load_model(path, gender=gender, num_betas=int(params["betas"].shape[0]),
                        num_expression=int(params["expression"].shape[1]), dtype=dtype)
     check_fit_model(fit, model)
     return model
@@ -125,7 +128,8 @@ def save_fit_landmarks_trc(path, fit: dict, model: SMPLXModel, *, up_axis: str =
 def save_fit_glb(path, fit: dict, model: SMPLXModel, *, up_axis: str = "z") -> None:
     """The fit as an animated, skinned GLB: the rest mesh of the fitted shape, the 55-joint skeleton, the fit's
     rotations per frame, and the model's expression directions as morph targets weighted by the fit's expression
-    (the skeleton at the sequence's mean expression, see `rest_shape`)."""
+    (the skeleton at the sequence's mean expression, see `rest_shape`); the model's name, SHA-256 and gender in
+    `asset.extras`."""
     check_fit_model(fit, model)
     params = fit["params"]
     vertices, joints = rest_shape(model, params["betas"], _mean_expression(params))
@@ -135,4 +139,5 @@ def save_fit_glb(path, fit: dict, model: SMPLXModel, *, up_axis: str = "z") -> N
                       poses=full_pose(params, **_hand_means(model)), transl=params["transl"], fps=fit["fps"],
                       joint_names=tables.SMPLX_JOINT_NAMES[:NUM_KINEMATIC_JOINTS], up_axis=up_axis,
                       morph_targets=targets, morph_weights=params["expression"],
-                      morph_names=[f"expression_{e}" for e in range(len(targets))])
+                      morph_names=[f"expression_{e}" for e in range(len(targets))],
+                      metadata={"model_name": model.name, "model_sha256": model.sha256, "gender": model.gender})

@@ -2,7 +2,9 @@
 
 `fit.npz` keys: every `BodyParams` field with a leading F axis (`betas (B,)` shared), `joints (F, 127, 3)` world
 metres, `reprojection_error_px (F, C)` (NaN where a view saw nothing), `camera_names (C,)`, `fps ()`,
-`model_name ()`, `model_sha256 ()`, `format ()` = "smplx-jax fit 1", and any extra arrays as `extra/<name>`.
+`model_name ()`, `model_sha256 ()`, `gender ()` (the body model's sex: neutral, male or female; a file without it was
+written before the model came in three sexes, with a neutral one), `format ()` = "smplx-jax fit 1", and any extra
+arrays as `extra/<name>`.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 
 from smplx_jax.io._atomic import atomic_write
 from smplx_jax.io._npz import numeric_array, read_npz, string_array
+from smplx_jax.model import GENDERS, check_gender
 
 FIT_FORMAT = "smplx-jax fit 1"
 NUM_JOINTS_OUT = 127  # 55 kinematic + 21 vertex joints + 51 face landmarks
@@ -28,7 +31,8 @@ PER_FRAME_SHAPES = {  # trailing shape per frame; None: one trailing axis of any
 PCA_ALLOWED = ("left_hand_pose", "right_hand_pose")  # these may also be (F, P) PCA coefficients
 PARAM_NAMES = ("betas", *PER_FRAME_SHAPES)
 EXTRA_PREFIX = "extra/"
-GENDERS = ("neutral", "male", "female")
+DEFAULT_GENDER = "neutral"
+"""`gender` of a fit.npz written before the key existed (the bundled model was neutral only)."""
 
 
 def check_params(params: dict, source: str = "params") -> tuple[dict[str, np.ndarray], int]:
@@ -60,8 +64,10 @@ def check_params(params: dict, source: str = "params") -> tuple[dict[str, np.nda
 
 
 def save_fit(path, *, params: dict, joints, reprojection_error_px, camera_names, fps: float, model_name: str,
-             model_sha256: str, extra: dict | None = None) -> None:
-    """Write a fit result `.npz` (atomically); ValueError naming the field on a shape mismatch."""
+             model_sha256: str, gender: str = DEFAULT_GENDER, extra: dict | None = None) -> None:
+    """Write a fit result `.npz` (atomically); ValueError naming the field on a shape mismatch. `gender`: the body
+    model's sex (`SMPLXModel.gender`)."""
+    check_gender(gender)
     arrays, num_frames = check_params(params)
     joints = np.asarray(joints)
     if joints.shape != (num_frames, NUM_JOINTS_OUT, 3):
@@ -79,12 +85,12 @@ def save_fit(path, *, params: dict, joints, reprojection_error_px, camera_names,
             np.savez_compressed(handle, allow_pickle=True, **arrays, joints=joints, reprojection_error_px=error,
                                 camera_names=np.array(names, dtype=str), fps=np.float64(fps),
                                 model_name=np.array(str(model_name)), model_sha256=np.array(str(model_sha256)),
-                                format=np.array(FIT_FORMAT), **extra)
+                                gender=np.array(gender), format=np.array(FIT_FORMAT), **extra)
 
 
 def load_fit(path) -> dict:
     """Read a `fit.npz`: `{"params": {...}, "joints", "reprojection_error_px", "camera_names" (tuple), "fps",
-    "model_name", "model_sha256", "extra": {...}}`."""
+    "model_name", "model_sha256", "gender", "extra": {...}}` (`gender` DEFAULT_GENDER when the file has none)."""
     data = read_npz(path)
     required = (*PARAM_NAMES, "joints", "reprojection_error_px", "camera_names", "fps", "model_name", "model_sha256")
     missing = [key for key in required if key not in data]
@@ -92,9 +98,12 @@ def load_fit(path) -> dict:
         raise ValueError(f"{path}: missing keys {missing}; expected a smplx-jax fit file with {list(required)}")
     params, num_frames = check_params({name: data[name] for name in PARAM_NAMES}, source=str(path))
     _check_fit_arrays(path, data, num_frames)
+    gender = DEFAULT_GENDER
+    if "gender" in data:
+        gender = check_gender(str(string_array(path, "gender", data["gender"], ndim=0)), f"{path}: gender")
     return {"params": params, "joints": data["joints"], "reprojection_error_px": data["reprojection_error_px"],
             "camera_names": tuple(str(n) for n in data["camera_names"]), "fps": float(data["fps"]),
-            "model_name": str(data["model_name"]), "model_sha256": str(data["model_sha256"]),
+            "model_name": str(data["model_name"]), "model_sha256": str(data["model_sha256"]), "gender": gender,
             "extra": {key[len(EXTRA_PREFIX):]: value for key, value in data.items() if key.startswith(EXTRA_PREFIX)}}
 
 
@@ -148,13 +157,14 @@ of 13,380 vertices and shape space: betas and expression mean nothing to an offi
 SMPLX_FAMILY = "smplx"
 
 
-def _bundled_model_sha256() -> str:
+def _bundled_model_sha256s() -> set[str]:
+    """SHA-256 of each bundled open model file (its three sexes) that exists."""
     import hashlib
 
     from smplx_jax.model import bundled_model_path
 
-    path = bundled_model_path()
-    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else ""
+    paths = [bundled_model_path(gender) for gender in GENDERS]
+    return {hashlib.sha256(path.read_bytes()).hexdigest() for path in paths if path.is_file()}
 
 
 def save_amass(path, *, params: dict, gender: str, fps: float, hand_mean_left=None, hand_mean_right=None,
@@ -170,8 +180,7 @@ def save_amass(path, *, params: dict, gender: str, fps: float, hand_mean_left=No
     file, "smplx-jax open model" when the hash is the bundled open model's (same joints and pose parameters, another
     mesh and shape space).
     """
-    if gender not in GENDERS:
-        raise ValueError(f"gender: {gender!r} found, expected one of {list(GENDERS)}")
+    check_gender(gender)
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps: {fps} found, expected a positive frame rate")
     if model_sha256 is not None and not (isinstance(model_sha256, str)
@@ -190,7 +199,7 @@ def save_amass(path, *, params: dict, gender: str, fps: float, hand_mean_left=No
         keys["model_name"] = np.array(str(model_name))
     if model_sha256 is not None:
         keys["model_sha256"] = np.array(model_sha256)
-        keys["model_family"] = np.array(OPEN_MODEL_FAMILY if model_sha256 == _bundled_model_sha256()
+        keys["model_family"] = np.array(OPEN_MODEL_FAMILY if model_sha256 in _bundled_model_sha256s()
                                         else SMPLX_FAMILY)
     with atomic_write(path) as temp:
         with open(temp, "wb") as handle:

@@ -2,8 +2,8 @@
 belongs to a model.
 
 A model's map is found from the file it was loaded from (``SMPLXModel.path``): the bundled open model has its shipped
-table (``smplx_jax/data/open_model_mediapipe_map.json``), the official SMPL-X topology (10475 vertices) the table
-built from its joints, any other model a ``<model>.mediapipe.json`` table beside its file. Each table is read once
+table (``smplx_jax/data/open_model_mediapipe_map.json``, one for its three sexes), the official SMPL-X topology (10475
+vertices) the table built from its joints, any other model a ``<model>.mediapipe.json`` table beside its file. Each table is read once
 (again only if its file changes), so every caller of one model gets the same object.
 """
 
@@ -19,7 +19,7 @@ from jaxtyping import Array, Float
 from smplx_jax.landmarks._gather import KeypointTable
 from smplx_jax.landmarks._layout import NUM_LANDMARKS, split_parts
 from smplx_jax.landmarks._mediapipe_map import KIND_NONE, KeypointMap, load_keypoint_map
-from smplx_jax.model import BodyOutput, KeypointOutput, SMPLXModel, bundled_model_path, tables
+from smplx_jax.model import GENDERS, BodyOutput, KeypointOutput, SMPLXModel, bundled_model_path, tables
 
 BUNDLED_KEYPOINT_MAP = "open_model_mediapipe_map.json"
 """File name of the bundled open model's table, next to the model in ``smplx_jax/data``."""
@@ -28,8 +28,9 @@ SIDECAR_SUFFIX = ".mediapipe.json"
 
 
 @functools.cache
-def _bundled_model() -> Path:
-    return bundled_model_path().resolve()
+def _bundled_models() -> frozenset[Path]:
+    """The bundled model's files, one per sex: they share the mesh and so the one table."""
+    return frozenset(bundled_model_path(gender).resolve() for gender in GENDERS)
 
 
 @functools.cache
@@ -49,7 +50,7 @@ def find_keypoint_map(model: SMPLXModel) -> KeypointMap | None:
     A malformed table file raises ValueError naming the file and entry.
     """
     path = Path(model.path)
-    if path == _bundled_model():
+    if path in _bundled_models():
         table_file = path.with_name(BUNDLED_KEYPOINT_MAP)
     elif model.num_vertices == tables.SMPLX_NUM_VERTICES:
         return _smplx_table()

@@ -17,7 +17,7 @@ from smplx_jax.model._lbs import (
     pose_points,
     select_points,
 )
-from smplx_jax.model._model import SMPLXModel, bundled_model_path, load_model
+from smplx_jax.model._model import GENDERS, SMPLXModel, bundled_model_path, check_gender, load_model
 from smplx_jax.model._params import FIELDS, BodyParams
 from smplx_jax.model._rotation import matrix_to_axis_angle, rodrigues
 
@@ -26,10 +26,12 @@ __all__ = [
     "FIELDS",
     "BodyOutput",
     "BodyParams",
+    "GENDERS",
     "KeypointOutput",
     "PointModel",
     "SMPLXModel",
     "bundled_model_path",
+    "check_gender",
     "forward",
     "forward_keypoints",
     "full_pose",

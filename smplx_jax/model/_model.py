@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import pickle
+import re
 from importlib import resources
 from pathlib import Path
 
@@ -17,8 +18,16 @@ from jaxtyping import Array, Float, Int
 
 from smplx_jax.model import _tables
 
-BUNDLED_MODEL = "open_smplx.npz"
-"""File name of the open body model shipped in ``smplx_jax/data`` (built by ``tools/build_open_model.py``)."""
+GENDERS = ("neutral", "male", "female")
+"""The sexes of SMPL-X body models: official files come as SMPLX_NEUTRAL / SMPLX_MALE / SMPLX_FEMALE, the bundled open
+model in the same three variants."""
+BUNDLED_MODELS = {"neutral": "open_smplx.npz", "male": "open_smplx_male.npz", "female": "open_smplx_female.npz"}
+"""File name of each variant of the open body model shipped in ``smplx_jax/data`` (built by
+``tools/build_open_model.py``: one mesh, skeleton and MediaPipe map, each its own mean shape and shape space)."""
+BUNDLED_MODEL = BUNDLED_MODELS["neutral"]
+OFFICIAL_NAME_GENDER = re.compile(r"SMPLX_(NEUTRAL|MALE|FEMALE)", re.IGNORECASE)
+"""The official file names (``SMPLX_MALE.npz``, ``SMPLX_FEMALE.pkl``...), which say the sex of a file without a
+``gender`` key."""
 OFFICIAL_SHAPE_SPACE_DIM = 300
 OFFICIAL_OLD_SHAPE_SPACE_DIM = 10
 NUM_HAND_POSE = _tables.NUM_HAND_JOINTS * 3  # 45
@@ -65,6 +74,9 @@ class SMPLXModel(eqx.Module):
     """SHA-256 of the model file (provenance)."""
     path: str = eqx.field(static=True)
     """The file the model was loaded from (absolute), where files that accompany it are looked up."""
+    gender: str = eqx.field(static=True, default="neutral")
+    """Sex of the body model, one of ``GENDERS``: the file's ``gender`` key, else its official name
+    (``SMPLX_MALE``...), else what ``load_model`` was asked for (provenance, written to fit.npz and amass.npz)."""
 
     @property
     def num_vertices(self) -> int:
@@ -207,13 +219,21 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def bundled_model_path() -> Path:
-    """Where the bundled open body model lies (``smplx_jax/data/open_smplx.npz``), whether or not it exists."""
-    return Path(str(resources.files("smplx_jax") / "data" / BUNDLED_MODEL))
+def check_gender(gender: str, source: str = "gender") -> str:
+    """``gender`` if it is one of ``GENDERS``, else ValueError naming ``source``, the value and the choices."""
+    if gender not in GENDERS:
+        raise ValueError(f"{source}: {gender!r} found, expected one of {list(GENDERS)}")
+    return gender
 
 
-def _bundled_path() -> Path:
-    path = bundled_model_path()
+def bundled_model_path(gender: str = "neutral") -> Path:
+    """Where the bundled open body model of ``gender`` lies (``smplx_jax/data/open_smplx.npz`` for neutral,
+    ``open_smplx_male.npz``, ``open_smplx_female.npz``), whether or not it exists."""
+    return Path(str(resources.files("smplx_jax") / "data" / BUNDLED_MODELS[check_gender(gender)]))
+
+
+def _bundled_path(gender: str) -> Path:
+    path = bundled_model_path(gender)
     if not path.exists():
         raise FileNotFoundError(
             f"the bundled open body model {path} is missing; rebuild it with `python tools/build_open_model.py` "
@@ -222,9 +242,36 @@ def _bundled_path() -> Path:
     return path
 
 
+def _bundled_gender(path: Path) -> str | None:
+    """The variant of the bundled model that ``path`` is, or None."""
+    resolved = path.resolve()
+    return next((gender for gender in GENDERS if bundled_model_path(gender).resolve() == resolved), None)
+
+
+def _file_gender(data: dict, path: Path, asked: str | None) -> str:
+    """The model's sex: the file's ``gender`` key, else its official name (or the bundled model's), else ``asked``,
+    else neutral; ValueError when the file says one sex and ``asked`` another."""
+    if "gender" in data:
+        value = np.asarray(data["gender"])
+        raw = value.item() if value.ndim == 0 else value.tolist()
+        text = raw.decode() if isinstance(raw, bytes) else str(raw)
+        found, how = check_gender(text.lower(), f"{path}: key 'gender'"), "its 'gender' key"
+    elif (named := OFFICIAL_NAME_GENDER.fullmatch(path.stem)) is not None:
+        found, how = named.group(1).lower(), "its file name"
+    elif (bundled := _bundled_gender(path)) is not None:
+        found, how = bundled, "the bundled model's file"
+    else:
+        return asked or "neutral"
+    if asked is not None and asked != found:
+        raise ValueError(f"{path}: is a {found} model ({how}), asked for gender {asked!r}; pass the {asked} model "
+                         f"file (SMPLX_{asked.upper()}.npz), or leave the gender out to use the file's")
+    return found
+
+
 def load_model(
     path: str | Path | None = None,
     *,
+    gender: str | None = None,
     num_betas: int = 10,
     num_expression: int = 10,
     use_pca: bool = False,
@@ -236,6 +283,9 @@ def load_model(
 
     Args:
         path: an official ``SMPLX_*.npz`` / ``.pkl`` file, or None for the bundled open body model.
+        gender: "neutral", "male" or "female". Without ``path``, which variant of the bundled model (None: neutral);
+            with ``path``, the sex of a file that does not say it (a file's ``gender`` key or its official name
+            ``SMPLX_MALE``... wins, and a different ``gender`` is an error).
         num_betas: identity components to use (at most what the file has).
         num_expression: expression components to use (at most what the file has).
         use_pca: hand poses as ``num_pca_comps`` PCA coefficients instead of 15 x 3 axis-angles.
@@ -245,7 +295,9 @@ def load_model(
     Returns:
         An immutable :class:`SMPLXModel`.
     """
-    path = _bundled_path() if path is None else Path(path)
+    if gender is not None:
+        check_gender(gender)
+    path = _bundled_path(gender or "neutral") if path is None else Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: model file not found")
     if path.is_dir():
@@ -258,6 +310,7 @@ def load_model(
     else:
         raise ValueError(f"{path}: unknown model file extension '{path.suffix}', expected .npz or .pkl")
 
+    model_gender = _file_gender(data, path, gender)
     v_template = _array(data, "v_template", path, (None, 3))
     num_vertices = v_template.shape[0]
     nj = _tables.NUM_JOINTS
@@ -339,4 +392,5 @@ def load_model(
         name=path.name,
         sha256=file_sha256(path),
         path=str(path.resolve()),
+        gender=model_gender,
     )
