@@ -321,8 +321,8 @@ def read_openpose(folder, *, fps: float | None = None, image_size=None, camera_n
     if layout != "auto":
         chosen, reason = LAYOUTS[layout], "as asked"
     else:
-        poses = np.array([_choose(in_frame, "best")["pose"] for per_frame in people for in_frame in per_frame
-                          if in_frame and any(entry is not None for entry in in_frame)])  # bystanders left out
+        best = [_choose(in_frame, "best") for per_frame in people for in_frame in per_frame if in_frame]
+        poses = np.array([entry["pose"] for entry in best if entry is not None])  # bystanders left out
         chosen, reason = choose_layout(num_keypoints, poses, where=str(pose_folder),
                                        pose_model=_pose_model(pose_folder.parent))
     most = max(sum(entry is not None for entry in in_frame or ()) for per_frame in people for in_frame in per_frame)
