@@ -320,3 +320,26 @@ def synthetic_case(model, *, views: int, frames: int, seed: int = 0, **options):
     start = time.perf_counter()
     sequence = synthetic_sequence(model, num_cameras=views, num_frames=frames, seed=seed, **options)
     return sequence, time.perf_counter() - start
+
+
+def real_sequence(folder: Path, cache: Path, dtype):
+    """The shared real sequence (``calibration/`` and ``videos/`` in ``folder``) as ``(keypoints, cameras)``: the
+    MediaPipe detections, made once with ``smplx_jax.detect.detect_videos`` and cached as ``cache/keypoints.npz``
+    (``benchmarks/heldout.py``'s cache), and the calibration paired with the videos by name and rescaled to the
+    keypoints' image sizes as ``smplx-jax fit`` does, with float arrays of ``dtype`` (the model's)."""
+    import contextlib
+    import io
+
+    from smplx_jax.cli._demo import find_real_inputs, pair_cameras_by_stem
+    from smplx_jax.cli._pipeline import as_dtype, fit_cameras
+    from smplx_jax.detect import detect_videos
+    from smplx_jax.io import load_cameras, load_keypoints
+
+    calibration, videos = find_real_inputs(folder)
+    cache.mkdir(parents=True, exist_ok=True)
+    cached = cache / "keypoints.npz"
+    keypoints = load_keypoints(cached) if cached.is_file() else detect_videos(videos, cached).keypoints
+    cameras, _ = pair_cameras_by_stem(load_cameras(calibration), list(keypoints.camera_names))
+    with contextlib.redirect_stderr(io.StringIO()):  # the letterbox rescale warning
+        cameras = fit_cameras(cameras, keypoints, by_order=False, command="benchmark")
+    return keypoints, as_dtype(cameras, dtype)
