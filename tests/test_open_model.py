@@ -1,4 +1,5 @@
-"""The bundled open model (smplx_jax/data/open_smplx.npz) and its MediaPipe table: layout, rest pose, symmetry.
+"""The bundled open model (smplx_jax/data/open_smplx.npz, and its male and female variants) and its MediaPipe table:
+layout, rest pose, symmetry; the model tests run for each of the three files.
 
 Reference values are analytic properties (rows summing to one, orthonormal bases, SMPL-X's kinematic tree as listed
 by the smplx reference package, mirror symmetry of the MakeHuman mesh), never numbers from the build script.
@@ -13,6 +14,7 @@ import pytest
 
 DATA = Path(__file__).resolve().parents[1] / "smplx_jax" / "data"
 NPZ = DATA / "open_smplx.npz"
+VARIANTS = {"neutral": NPZ, "male": DATA / "open_smplx_male.npz", "female": DATA / "open_smplx_female.npz"}
 MAP = DATA / "open_model_mediapipe_map.json"
 
 NUM_VERTICES = 13380
@@ -22,6 +24,7 @@ MIN_SHAPE = 16
 ARM_TOLERANCE_DEG = 5.0  # T-pose: shoulder->elbow->wrist horizontal
 MIRROR_TOLERANCE_M = 0.003  # mirrored left joints vs right joints
 WEIGHT_SUM_TOLERANCE = 1e-5
+NOSE_TIP_TOLERANCE_M = 0.001  # the nose vertex (picked on the neutral template, shared by the sexes) vs the tip
 MP_PARTS = {"body": 33, "left_hand": 21, "right_hand": 21, "face": 478}
 
 # SMPL-X parents (smplx 0.1.28 kintree_table of SMPLX_NEUTRAL), root first
@@ -32,9 +35,9 @@ SMPLX_PARENTS = [
 ]
 
 
-@pytest.fixture(scope="module")
-def model() -> dict:
-    with np.load(NPZ) as f:
+@pytest.fixture(scope="module", params=list(VARIANTS))
+def model(request) -> dict:
+    with np.load(VARIANTS[request.param]) as f:
         return {k: f[k] for k in f.files}
 
 
@@ -98,8 +101,9 @@ def test_closed_skin(model):
     assert all((b, a) in directed for a, b in directed), "f: an edge has no twin (the skin is not closed)"
 
 
-def test_size_on_disk():
-    assert NPZ.stat().st_size < 15e6, f"{NPZ}: {NPZ.stat().st_size / 1e6:.1f} MB, expected < 15 MB"
+@pytest.mark.parametrize("path", list(VARIANTS.values()), ids=list(VARIANTS))
+def test_size_on_disk(path):
+    assert path.stat().st_size < 15e6, f"{path}: {path.stat().st_size / 1e6:.1f} MB, expected < 15 MB"
 
 
 def test_weights_rows_sum_to_one(model):
@@ -177,7 +181,8 @@ def test_extra_vertices_mirror(model):
     for left, right in pairs:
         err = np.linalg.norm(v[ids[left]] * [-1, 1, 1] - v[ids[right]])
         assert err < MIRROR_TOLERANCE_M, f"extra vertices {left}/{right}: {err * 1000:.1f} mm from mirror images"
-    assert v[ids[0], 2] == pytest.approx(v[:, 2][v[:, 1] > v[:, 1].max() - 0.3].max()), "nose: not the tip"
+    tip = v[:, 2][v[:, 1] > v[:, 1].max() - 0.3].max()
+    assert tip - v[ids[0], 2] < NOSE_TIP_TOLERANCE_M, f"nose: {(tip - v[ids[0], 2]) * 1000:.2f} mm behind the tip"
 
 
 def test_hand_spaces(model):
@@ -236,14 +241,13 @@ def test_mediapipe_face_is_mirror_consistent(model, table):
         assert np.linalg.norm(pr * [-1, 1, 1] - pl) < MIRROR_TOLERANCE_M, f"face {r}/{l}: not mirror images"
 
 
-def test_loads_through_load_model():
+@pytest.mark.parametrize("gender", list(VARIANTS))
+def test_loads_through_load_model(gender):
     import smplx_jax
 
-    if not hasattr(smplx_jax, "load_model"):
-        pytest.skip("smplx_jax.load_model is not there yet (lead's core model API)")
-    m = smplx_jax.load_model()
+    m = smplx_jax.load_model(gender=gender)
     assert m.num_vertices == NUM_VERTICES
-    assert m.name == NPZ.name
+    assert m.name == VARIANTS[gender].name and m.gender == gender
     assert len(m.parents) == NUM_JOINTS and m.parents[0] == -1
     assert tuple(m.parents[1:]) == tuple(SMPLX_PARENTS[1:])
     assert len(m.extra_vertex_ids) == 21

@@ -1,6 +1,6 @@
-"""The bundled open model in the reference `smplx` package (0.1.28, torch CPU), with the recipe of docs/open_model.md:
-its 32 shape and 10 expression columns where smplx reads them (shape 0..299, expression 300..399), and smplx's
-vertex-joint selector given the file's own `extra_vertex_ids`. Vertices and all 127 joints must match our forward
+"""The bundled open model (each of its three sexes) in the reference `smplx` package (0.1.28, torch CPU), with the
+recipe of docs/open_model.md: its 32 shape and 10 expression columns where smplx reads them (shape 0..299, expression
+300..399), and smplx's vertex-joint selector given the file's own `extra_vertex_ids`. Vertices and all 127 joints must match our forward
 pass for random shape, expression and pose (smplx is the independent implementation)."""
 
 import jax.numpy as jnp
@@ -19,13 +19,13 @@ NUM_EXPRESSION = 10
 BATCH = 3
 
 
-def smplx_body(**options):
+def smplx_body(gender: str = "neutral", **options):
     """The recipe: smplx.SMPLX on the bundled file, then its vertex joints picked by the file's own vertex ids."""
     from smplx.vertex_joint_selector import VertexJointSelector
 
-    path = bundled_model_path()
+    path = bundled_model_path(gender)
     body = smplx.SMPLX(str(path), num_betas=NUM_BETAS, num_expression_coeffs=NUM_EXPRESSION, use_pca=False,
-                       flat_hand_mean=False, batch_size=BATCH, dtype=torch.float64, **options)
+                       flat_hand_mean=False, batch_size=BATCH, dtype=torch.float64, gender=gender, **options)
     with np.load(path) as f:
         vertex_ids = dict(zip(f["extra_vertex_names"].tolist(), f["extra_vertex_ids"].tolist()))
     body.vertex_joint_selector = VertexJointSelector(vertex_ids=vertex_ids)
@@ -43,13 +43,19 @@ def random_params(seed: int) -> dict[str, np.ndarray]:
     return params
 
 
+def load_ours(gender: str = "neutral"):
+    return smplx_jax.load_model(gender=gender, num_betas=NUM_BETAS, num_expression=NUM_EXPRESSION, dtype=jnp.float64)
+
+
 @pytest.fixture(scope="module")
 def ours():
-    return smplx_jax.load_model(num_betas=NUM_BETAS, num_expression=NUM_EXPRESSION, dtype=jnp.float64)
+    return load_ours()
 
 
-def test_bundled_model_matches_smplx_package(ours):
-    body = smplx_body()
+@pytest.mark.parametrize("gender", ["neutral", "male", "female"])
+def test_bundled_model_matches_smplx_package(gender):
+    ours = load_ours(gender)
+    body = smplx_body(gender)
     assert body.num_betas == NUM_BETAS and body.num_expression_coeffs == NUM_EXPRESSION
     params = random_params(7)
     with torch.no_grad():

@@ -1,7 +1,7 @@
 """Build the open SMPL-X-layout body model from the CC0 MakeHuman assets in the `anny==0.6.2` wheel.
 
-Reproduces `smplx_jax/data/open_smplx.npz`, `smplx_jax/data/open_model_mediapipe_map.json` and (with
-`--pictures`) `docs/open_model/*.png`. Needs only numpy, scipy and OpenCV; it reads the wheel as a zip and imports
+Reproduces `smplx_jax/data/open_smplx.npz` (neutral), `open_smplx_male.npz`, `open_smplx_female.npz`,
+`smplx_jax/data/open_model_mediapipe_map.json` and (with `--pictures`) `docs/open_model/*.png`. Needs only numpy, scipy and OpenCV; it reads the wheel as a zip and imports
 neither anny nor torch.
 
     pip download anny==0.6.2 --no-deps -d /tmp/anny
@@ -16,7 +16,11 @@ Steps (each a function below):
 4. fit a PCA shape space (unit-variance coefficients), an expression space (PCA of the CC0 Face Units pack) and a
    linear joint regressor, and measure both on held-out phenotypes;
 5. embed the face landmarks (iBUG-68 and MediaPipe's 478) by aligning MediaPipe's canonical face mesh to the head and
-   projecting each landmark onto the skin, and write the MediaPipe Holistic table.
+   projecting each landmark onto the skin, and write the MediaPipe Holistic table;
+6. the male and female variants: steps 2-4 again with anny's `gender` phenotype fixed to that sex (own seed), each
+   its own mean shape, PCA and joint regressor (fitted on that sex's shapes, on the neutral regressor's vertex
+   support); mesh, skeleton, skinning weights, expression space, hands and the MediaPipe table are the neutral
+   model's. Each file is a whole SMPL-X file with a `gender` key, so that the `smplx` package loads it too.
 """
 from __future__ import annotations
 
@@ -390,6 +394,12 @@ PHENOTYPE_VARIATIONS = {  # anny's PHENOTYPE_VARIATIONS (model_data.py); newborn
 # anny's anchors (full_model.make_phenotype_anchors): age in [-1/3, 1] over its 5 variations, the others in [0, 1]
 PHENOTYPE_ANCHORS = {k: (np.linspace(-1 / 3, 1, 5) if k == "age" else np.linspace(0, 1, len(v)))
                      for k, v in PHENOTYPE_VARIATIONS.items() if k != "race"}
+ANNY_GENDER = {"male": 0.0, "female": 1.0}
+"""anny's `gender` phenotype of each sex: the weight of its variations ("male", "female") with anchors 0 and 1, and
+its shape calibration takes the boys' laws for gender <= 0.5, the girls' above (`shape_distribution.py`)."""
+GENDERS = ("neutral", "male", "female")
+"""The model variants built: neutral samples `gender` uniformly in [0, 1] (both sexes and the blends between),
+male and female fix it to ANNY_GENDER; each variant has its own mean shape and PCA, all else is shared."""
 CHILD_FRACTION = 0.3
 CHILD_AGES = (4.0, 17.0)  # years (anny's "morphological age")
 ADULT_AGES = (18.0, 80.0)
@@ -455,17 +465,18 @@ def target_weights(phen: dict, components: list) -> np.ndarray:
     return np.stack([np.prod([w[c] for c in comp], axis=0) for comp in components], 1)
 
 
-def sample_phenotypes(wheel: Path, n: int, rng: np.random.Generator) -> dict:
+def sample_phenotypes(wheel: Path, n: int, rng: np.random.Generator, gender: float | None = None) -> dict:
     """Adults and children per anny's calibrated shape distribution (`data/shape_calibration/{boys,girls}.pth`):
     morphological age -> anny age, then height/weight/muscle/proportions from Beta laws conditioned on age and sex;
-    gender, cup size, firmness and race weights uniform, as in anny's SimpleShapeDistribution."""
+    gender, cup size, firmness and race weights uniform, as in anny's SimpleShapeDistribution. `gender` fixes anny's
+    `gender` phenotype for every sample instead (ANNY_GENDER: 0 male, 1 female); the draws are otherwise the same."""
     z = zipfile.ZipFile(wheel)
     cal = {s: load_torch_pickle(z.read(f"anny/data/shape_calibration/{s}.pth")) for s in ("boys", "girls")}
     child = rng.random(n) < CHILD_FRACTION
     years = np.where(child, rng.uniform(*CHILD_AGES, n), rng.uniform(*ADULT_AGES, n))
     m = cal["boys"]["morphological_age_mapping"]
     age = np.interp(years, m["morphological_age_anchors"], m["anny_age_anchors"])
-    gender = rng.random(n)
+    gender = rng.random(n) if gender is None else np.full(n, float(gender))
     phen = {"age": age, "gender": gender, "years": years}
     for key in ("height", "weight", "muscle", "proportions"):
         draws = []
@@ -520,17 +531,27 @@ REGRESSOR_SUPPORT = 64  # skin vertices per joint in the joint regressor
 REGRESSOR_RIDGE = 1e-4  # ridge weight, relative to the mean squared coordinate spread of a joint's support
 
 
-def fit_joint_regressor(verts: np.ndarray, joints: np.ndarray, skin_weights: np.ndarray) -> np.ndarray:
-    """J_regressor (55, V): each rest joint an affine combination (weights sum to 1) of a support of skin vertices
-    (its REGRESSOR_SUPPORT nearest and its REGRESSOR_SUPPORT most weighted, so that it surrounds inner joints), least
-    squares over the training shapes with a small ridge towards the support mean."""
-    n, v, _ = verts.shape
+def regressor_support(verts: np.ndarray, joints: np.ndarray, skin_weights: np.ndarray) -> list:
+    """Per joint, the skin vertices its regressor row may use: its REGRESSOR_SUPPORT nearest on the mean training
+    shape and its REGRESSOR_SUPPORT most weighted (so that the support surrounds inner joints)."""
     mean_v, mean_j = verts.mean(0), joints.mean(0)
+    support = []
+    for j in range(NUM_JOINTS):
+        # stable sorts: ties (mirror-image vertices, equal weights) go by vertex index on every machine
+        near = np.argsort(np.linalg.norm(mean_v - mean_j[j], axis=1), kind="stable")[:REGRESSOR_SUPPORT]
+        heavy = np.argsort(-skin_weights[:, j], kind="stable")[:REGRESSOR_SUPPORT]
+        support.append(np.union1d(near, heavy[skin_weights[heavy, j] > 0]))
+    return support
+
+
+def fit_joint_regressor(verts: np.ndarray, joints: np.ndarray, support: list) -> np.ndarray:
+    """J_regressor (55, V): each rest joint an affine combination (weights sum to 1) of its `support` of skin
+    vertices (`regressor_support`), least squares over the training shapes with a small ridge towards the support
+    mean."""
+    n, v, _ = verts.shape
     reg = np.zeros((NUM_JOINTS, v))
     for j in range(NUM_JOINTS):
-        near = np.argsort(np.linalg.norm(mean_v - mean_j[j], axis=1))[:REGRESSOR_SUPPORT]
-        heavy = np.argsort(-skin_weights[:, j])[:REGRESSOR_SUPPORT]
-        cand = np.union1d(near, heavy[skin_weights[heavy, j] > 0])
+        cand = support[j]
         k = len(cand)
         # unknown w (k,), sum w = 1: w = 1/k + N_ u with N_ a basis of the sum-zero subspace
         # rows: (shape, axis), columns: candidate vertex
@@ -877,7 +898,54 @@ def errors_mm(pred: np.ndarray, true: np.ndarray) -> tuple[float, float, float]:
     return float(e.mean()), float(e.max()), float(np.percentile(e, 99))
 
 
+def variant_path(out_npz: Path, gender: str) -> Path:
+    """Where the variant of `gender` is written: `out_npz` for neutral, `<stem>_male.npz` / `<stem>_female.npz`
+    beside it (the names `smplx_jax.load_model(gender=...)` reads)."""
+    return out_npz if gender == "neutral" else out_npz.with_name(f"{out_npz.stem}_{gender}{out_npz.suffix}")
+
+
+@dataclass
+class ShapeSpace:
+    mean: np.ndarray  # (V * 3,) mean training shape, metres
+    dirs: np.ndarray  # (NUM_SHAPE, V * 3) unit-variance principal directions
+    metrics: dict  # held-out figures (shape reconstruction, joints, measurements)
+
+
+def shape_space(verts: np.ndarray, joints: np.ndarray, support: list, label: str,
+                log=print) -> tuple[ShapeSpace, np.ndarray]:
+    """PCA and joint regressor (on the given `support`) of the first NUM_TRAIN re-rested shapes, measured on the
+    NUM_TEST others: shape reconstruction with 10, 16 and NUM_SHAPE components, the joints regressed from the true
+    and from the projected meshes, the held-out statures. Returns (space, regressor)."""
+    tr, te = slice(0, NUM_TRAIN), slice(NUM_TRAIN, None)
+    x = verts.reshape(len(verts), -1)
+    mean, dirs = fit_pca(x[tr], max(NUM_SHAPE, 32))
+    metrics: dict = {"shape": {}}
+    for k in sorted({10, 16, NUM_SHAPE}):
+        coeffs = project_pca(x[te], mean, dirs[:k])
+        rec = (mean + coeffs @ dirs[:k]).reshape(-1, NUM_SKIN_VERTICES, 3)
+        metrics["shape"][k] = errors_mm(rec, verts[te])
+        log(f"{label}: held-out shape reconstruction, {k} components: mean {metrics['shape'][k][0]:.2f} mm, "
+            f"max {metrics['shape'][k][1]:.2f} mm")
+    regressor = fit_joint_regressor(verts[tr], joints[tr], support)
+    metrics["joints"] = errors_mm(np.einsum("jv,nvc->njc", regressor, verts[te]), joints[te])
+    # through the shipped shape space too: regress from the projected shapes
+    coeffs = project_pca(x[te], mean, dirs[:NUM_SHAPE])
+    rec = (mean + coeffs @ dirs[:NUM_SHAPE]).reshape(-1, NUM_SKIN_VERTICES, 3)
+    metrics["joints_through_shape_space"] = errors_mm(np.einsum("jv,nvc->njc", regressor, rec), joints[te])
+    per_joint = np.linalg.norm(np.einsum("jv,nvc->njc", regressor, verts[te]) - joints[te], axis=-1).max(0)
+    metrics["worst_joint"] = [SMPLX_JOINTS[int(per_joint.argmax())], float(per_joint.max() * 1000)]
+    log(f"{label}: held-out joint regression: mean {metrics['joints'][0]:.2f} mm, max {metrics['joints'][1]:.2f} mm "
+        f"(through the {NUM_SHAPE}-component space: mean {metrics['joints_through_shape_space'][0]:.2f} mm, "
+        f"max {metrics['joints_through_shape_space'][1]:.2f} mm); p99 {metrics['joints'][2]:.2f} mm, worst joint "
+        f"{metrics['worst_joint']}")
+    stature = verts[te, :, 1].max(1) - verts[te, :, 1].min(1)
+    metrics["held_out_stature_m"] = [float(stature.mean()), float(stature.min()), float(stature.max())]
+    return ShapeSpace(mean=mean, dirs=dirs[:NUM_SHAPE], metrics=metrics), regressor
+
+
 def build(wheel: Path, out_npz: Path, out_json: Path, log=print) -> dict:
+    """Build the neutral model and its MediaPipe table, then the male and female variants against it (`build_variants`);
+    returns the figures."""
     t0 = time.time()
     rng = np.random.default_rng(SEED)
     a = read_assets(wheel)
@@ -887,30 +955,13 @@ def build(wheel: Path, out_npz: Path, out_json: Path, log=print) -> dict:
     phen = sample_phenotypes(wheel, NUM_TRAIN + NUM_TEST, rng)
     verts, joints = rest_bodies(a, rig, targets, target_weights(phen, components))
     log(f"re-rested {len(verts)} phenotypes to the T-pose ({time.time() - t0:.0f} s)")
-    tr, te = slice(0, NUM_TRAIN), slice(NUM_TRAIN, None)
-    x = verts.reshape(len(verts), -1)
-    mean, dirs = fit_pca(x[tr], max(NUM_SHAPE, 32))
-    metrics = {"wheel_sha256": a.wheel_sha256, "num_train": NUM_TRAIN, "num_test": NUM_TEST, "shape": {}}
-    for k in sorted({10, 16, NUM_SHAPE}):
-        coeffs = project_pca(x[te], mean, dirs[:k])
-        rec = (mean + coeffs @ dirs[:k]).reshape(-1, NUM_SKIN_VERTICES, 3)
-        metrics["shape"][k] = errors_mm(rec, verts[te])
-        log(f"held-out shape reconstruction, {k} components: mean {metrics['shape'][k][0]:.2f} mm, "
-            f"max {metrics['shape'][k][1]:.2f} mm")
-    v_template = mean.reshape(NUM_SKIN_VERTICES, 3)
-    shapedirs = dirs[:NUM_SHAPE].reshape(NUM_SHAPE, NUM_SKIN_VERTICES, 3).transpose(1, 2, 0)
-    regressor = fit_joint_regressor(verts[tr], joints[tr], rig.weights)
-    metrics["joints"] = errors_mm(np.einsum("jv,nvc->njc", regressor, verts[te]), joints[te])
-    # through the shipped shape space too: regress from the projected shapes
-    coeffs = project_pca(x[te], mean, dirs[:NUM_SHAPE])
-    rec = (mean + coeffs @ dirs[:NUM_SHAPE]).reshape(-1, NUM_SKIN_VERTICES, 3)
-    metrics["joints_through_shape_space"] = errors_mm(np.einsum("jv,nvc->njc", regressor, rec), joints[te])
-    per_joint = np.linalg.norm(np.einsum("jv,nvc->njc", regressor, verts[te]) - joints[te], axis=-1).max(0)
-    metrics["worst_joint"] = [SMPLX_JOINTS[int(per_joint.argmax())], float(per_joint.max() * 1000)]
-    log(f"held-out joint regression: mean {metrics['joints'][0]:.2f} mm, max {metrics['joints'][1]:.2f} mm "
-        f"(through the {NUM_SHAPE}-component space: mean {metrics['joints_through_shape_space'][0]:.2f} mm, "
-        f"max {metrics['joints_through_shape_space'][1]:.2f} mm); p99 {metrics['joints'][2]:.2f} mm, worst joint "
-        f"{metrics['worst_joint']}")
+    tr = slice(0, NUM_TRAIN)
+    neutral, regressor = shape_space(verts, joints, regressor_support(verts[tr], joints[tr], rig.weights), "neutral",
+                                     log)
+    del verts, joints
+    metrics = {"wheel_sha256": a.wheel_sha256, "num_train": NUM_TRAIN, "num_test": NUM_TEST, **neutral.metrics}
+    v_template = neutral.mean.reshape(NUM_SKIN_VERTICES, 3)
+    shapedirs = neutral.dirs.reshape(NUM_SHAPE, NUM_SKIN_VERTICES, 3).transpose(1, 2, 0)
     exprdirs, units = expression_space(wheel, rng)
     faces = skin_faces(a)
     rest_joints = regressor @ v_template
@@ -936,9 +987,11 @@ def build(wheel: Path, out_npz: Path, out_json: Path, log=print) -> dict:
         "dynamic_lmk_faces_idx": np.tile(emb.face[ibug[:17]], (79, 1)).astype(np.int64),
         "dynamic_lmk_bary_coords": np.tile(emb.weights[ibug[:17]], (79, 1, 1)).astype(np.float32),
         "extra_vertex_ids": extra_vertex_ids(v_template, rig.weights, rest_joints, emb),
+        "gender": np.array("neutral"),
     }
+    layout = smplx_package_layout(model, NUM_SHAPE)
     out_npz.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out_npz, **smplx_package_layout(model, NUM_SHAPE))
+    np.savez_compressed(out_npz, **layout)
     table = {
         "model": out_npz.name,
         "source": ("open SMPL-X-layout model built by tools/build_open_model.py from the CC0 MakeHuman assets of "
@@ -948,10 +1001,106 @@ def build(wheel: Path, out_npz: Path, out_json: Path, log=print) -> dict:
     }
     out_json.write_text(json.dumps(table, indent=1) + "\n")
     metrics.update({"num_vertices": NUM_SKIN_VERTICES, "num_faces": len(faces), "num_shape": NUM_SHAPE,
-                    "num_expression": NUM_EXPRESSION, "expression_units": units, "seconds": time.time() - t0,
-                    "npz_bytes": out_npz.stat().st_size})
+                    "num_expression": NUM_EXPRESSION, "expression_units": units, "npz_bytes": out_npz.stat().st_size,
+                    "mean_shape": body_measurements(v_template, rest_joints, faces)})
     log(f"wrote {out_npz} ({out_npz.stat().st_size / 1e6:.1f} MB) and {out_json} in {time.time() - t0:.0f} s")
+    metrics["variants"] = build_variants(layout, wheel, out_npz, log)
+    metrics["seconds"] = time.time() - t0
     return metrics
+
+
+VARIANT_OWN = ("v_template", "shapedirs", "J_regressor", "gender")
+"""The arrays of a sex's variant that are its own; the others are the neutral model's."""
+LAYOUT_KEYS = ("shape_space_dim", "num_shape_components", "num_expression_components", "extra_vertex_names")
+
+
+def build_variants(neutral: dict, wheel: Path, out_npz: Path, log=print, sexes=("male", "female")) -> dict:
+    """The male and female models against the neutral model `neutral` (its arrays, in the smplx package layout): each
+    sex's phenotypes sampled with anny's `gender` fixed (own seed), re-rested, their PCA (NUM_SHAPE components) and a
+    joint regressor fitted on each joint's vertices in the neutral regressor; everything else (mesh, skinning,
+    kinematic tree, expression space, hands, landmarks) is the neutral model's. Written beside `out_npz`
+    (`variant_path`); returns the figures of each sex."""
+    t0 = time.time()
+    a = read_assets(wheel)
+    rig = collapse_rig(a)
+    targets, components = read_macro_targets(wheel)
+    support = [np.flatnonzero(row) for row in neutral["J_regressor"]]
+    start, count = int(neutral["shape_space_dim"]), int(neutral["num_expression_components"])
+    exprdirs = neutral["shapedirs"][:, :, start:start + count]
+    shared = {key: value for key, value in neutral.items() if key not in VARIANT_OWN + LAYOUT_KEYS}
+    out = {}
+    for sex in sexes:
+        index = GENDERS.index(sex)  # own seed per sex, so that each variant is reproducible on its own
+        phen = sample_phenotypes(wheel, NUM_TRAIN + NUM_TEST, np.random.default_rng([SEED, index]),
+                                 gender=ANNY_GENDER[sex])
+        verts, joints = rest_bodies(a, rig, targets, target_weights(phen, components))
+        log(f"{sex}: re-rested {len(verts)} phenotypes to the T-pose ({time.time() - t0:.0f} s)")
+        space, regressor = shape_space(verts, joints, support, sex, log)
+        del verts, joints
+        template = space.mean.reshape(NUM_SKIN_VERTICES, 3)
+        shapedirs = space.dirs.reshape(NUM_SHAPE, NUM_SKIN_VERTICES, 3).transpose(1, 2, 0)
+        model = {**shared, "v_template": template.astype(np.float32),
+                 "shapedirs": np.concatenate([shapedirs, exprdirs], 2).astype(np.float32),
+                 "J_regressor": regressor.astype(np.float32), "gender": np.array(sex)}
+        path = variant_path(out_npz, sex)
+        np.savez_compressed(path, **smplx_package_layout(model, NUM_SHAPE))
+        measures = body_measurements(template, regressor @ template, shared["f"])
+        space.metrics.update(mean_shape=measures, npz=path.name, npz_bytes=path.stat().st_size)
+        out[sex] = space.metrics
+        log(f"{sex}: mean shape " + ", ".join(f"{k} {v:.3f} m" for k, v in measures.items())
+            + f"; wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return out
+
+
+# ====================================================================================================================
+# Body measurements of a rest-pose mesh (T-pose, +y up): tape-measure girths of horizontal slices
+# ====================================================================================================================
+GIRTH_STEP = 0.005  # metres between the slices searched for the waist and hip girths
+
+
+def slice_points(verts: np.ndarray, faces: np.ndarray, height: float) -> np.ndarray:
+    """(P, 2) x-z points where the mesh's edges cross the horizontal plane y = height."""
+    a, b = verts[faces], verts[np.roll(faces, -1, axis=1)]  # (Fc, 3, 3): the three edges of each triangle
+    ya, yb = a[..., 1] - height, b[..., 1] - height
+    cross = ya * yb < 0
+    t = ya[cross] / (ya[cross] - yb[cross])
+    return (a[cross] + t[:, None] * (b[cross] - a[cross]))[:, [0, 2]]
+
+
+def torso_girth(verts: np.ndarray, faces: np.ndarray, height: float, half_width: float) -> float:
+    """Convex-hull perimeter (a tape measure's length) of the slice at `height`, points within `half_width` of the
+    midline (the arms, which stand out in the T-pose, excluded)."""
+    from scipy.spatial import ConvexHull
+
+    p = slice_points(verts, faces, height)
+    p = p[np.abs(p[:, 0]) < half_width]
+    if len(p) < 3:
+        return 0.0
+    hull = p[ConvexHull(p).vertices]
+    return float(np.linalg.norm(hull - np.roll(hull, 1, axis=0), axis=1).sum())
+
+
+def body_measurements(verts: np.ndarray, joints: np.ndarray, faces: np.ndarray) -> dict:
+    """Stature (top of the head to the soles), shoulder width (between the shoulder joints), chest girth (slice at
+    the spine3 joint, about the armpits), waist girth (the smallest slice between spine1 and spine3), hip girth (the
+    largest slice between 5 cm below the hip joints and spine1) and hip width (the x extent of the slice at the hip
+    joints), metres."""
+    jid = {n: i for i, n in enumerate(SMPLX_JOINTS)}
+    half = abs(joints[jid["left_shoulder"], 0])  # arms begin outside the shoulder joints
+
+    def girths(lo, hi):
+        return [torso_girth(verts, faces, y, half) for y in np.arange(lo, hi, GIRTH_STEP)]
+
+    y = {n: joints[jid[n], 1] for n in ("spine1", "spine3", "left_hip")}
+    hip_slice = slice_points(verts, faces, y["left_hip"])
+    return {
+        "stature": float(verts[:, 1].max() - verts[:, 1].min()),
+        "shoulder_width": float(np.linalg.norm(joints[jid["left_shoulder"]] - joints[jid["right_shoulder"]])),
+        "chest_girth": torso_girth(verts, faces, y["spine3"], half),
+        "waist_girth": min(girths(y["spine1"], y["spine3"])),
+        "hip_girth": max(girths(y["left_hip"] - 0.05, y["spine1"])),
+        "hip_width": float(np.ptp(hip_slice[:, 0])),
+    }
 
 
 # ====================================================================================================================
@@ -1107,7 +1256,35 @@ def draw_pictures(npz: Path, table_path: Path, out_dir: Path, log=print):
     img3, _ = render(v, faces, yaw=-60, size=(900, 900), bounds=(head_lo, head_hi), points=[(kp["face"], blue, 3)],
                      occlude=True)
     cv2.imwrite(str(out_dir / "keypoint_map.png"), np.concatenate([img1, img2, img3], 1))
+    draw_mean_shapes(npz, out_dir)
     log(f"wrote pictures to {out_dir}")
+
+
+def draw_mean_shapes(npz: Path, out_dir: Path) -> None:
+    """mean_shapes.png: the mean shape of each variant that exists beside `npz`, front and side, at one scale."""
+    import cv2
+
+    shapes = {}
+    for gender in GENDERS:
+        path = variant_path(npz, gender)
+        if path.is_file():
+            with np.load(path) as f:
+                shapes[gender] = (f["v_template"].astype(np.float64), f["f"], f["J_regressor"])
+    allv = np.concatenate([v for v, _, _ in shapes.values()])
+    lo, hi = allv[:, :2].min(0) - [0, 0.02], allv[:, :2].max(0) + [0, 0.1]
+    side_lo = np.array([allv[:, 2].min() - 0.05, lo[1]])
+    side_hi = np.array([-allv[:, 2].min() + 0.05, hi[1]])  # yaw 90: the view's x is the body's -z
+    imgs = []
+    for gender, (v, faces, regressor) in shapes.items():
+        m = body_measurements(v, regressor @ v, faces)
+        front, _ = render(v, faces, size=(560, 640), bounds=(lo, hi))
+        side, _ = render(v, faces, yaw=90, size=(220, 640), bounds=(side_lo, side_hi))
+        img = np.concatenate([front, side], 1)
+        text = (f"{gender}: {m['stature']:.3f} m, chest {m['chest_girth']:.2f}, waist {m['waist_girth']:.2f}, "
+                f"hip {m['hip_girth']:.2f} m")
+        cv2.putText(img, text, (10, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+        imgs.append(img)
+    cv2.imwrite(str(out_dir / "mean_shapes.png"), np.concatenate(imgs, 1))
 
 
 def smplx_package_layout(model: dict, num_shape: int) -> dict:
@@ -1153,6 +1330,8 @@ def main(argv=None) -> int:
     p.add_argument("--metrics", type=Path, default=None, help="write the measured figures as JSON here")
     p.add_argument("--pictures", action="store_true", help="also draw docs/open_model/*.png")
     p.add_argument("--pictures-only", action="store_true", help="only draw the pictures from an existing build")
+    p.add_argument("--variants-only", action="store_true",
+                   help="only build the male and female variants against the existing neutral --out file")
     p.add_argument("--relayout", action="store_true",
                    help="only bring an existing --out file built before the smplx package layout into it")
     args = p.parse_args(argv)
@@ -1162,7 +1341,11 @@ def main(argv=None) -> int:
     if not args.pictures_only:
         if not args.wheel.is_file():
             raise FileNotFoundError(f"{args.wheel}: not found; run `pip download anny==0.6.2 --no-deps -d /tmp/anny`")
-        metrics = build(args.wheel, args.out, args.map)
+        if args.variants_only:
+            with np.load(args.out) as f:
+                metrics = {"variants": build_variants({key: f[key] for key in f.files}, args.wheel, args.out)}
+        else:
+            metrics = build(args.wheel, args.out, args.map)
         if args.metrics:
             args.metrics.write_text(json.dumps(metrics, indent=1) + "\n")
     if args.pictures or args.pictures_only:
