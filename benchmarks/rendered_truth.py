@@ -71,7 +71,7 @@ BARS_MM = {"mpjpe_mm": 10.0, "shape_mm": 15.0}
 PLAIN_BACKGROUND = (46, 40, 36)  # BGR, the demo's dark grey-blue
 EYE_RADIUS_M = 0.011
 """Vertices this close to an eye's surface point are painted dark (pupils: a face the face detector can read)."""
-SHEET_CELL = (240, 320)
+SHEET_CELL = (180, 240)
 """Width x height of one view in the contact sheet (a crop around the body)."""
 HEAD_ABOVE_NOSE = 0.1
 """The crop reaches this fraction of the detections' height above the highest one (the top of the head)."""
@@ -402,6 +402,27 @@ def run_body(body: Body, model, sensitivity, args, work: Path) -> tuple[dict, li
     return row, kept, body_detections
 
 
+def direction_table(models: dict, rows: list[dict]) -> str:
+    """Which shape directions go wrong: per body, the fitted minus the true betas, each component's share of the
+    zero-pose vertex error (mm: mean vertex distance moved by that component's error alone, in the body's own model:
+    ``models[row["sex"]]``), and the girths."""
+    table = []
+    for row in rows:
+        shapedirs = np.asarray(models[row["sex"]].shapedirs, np.float64)
+        error = np.asarray(row["betas_fit"]) - np.asarray(row["betas_true"])
+        # v k: vertex v moved by component k's error, mean over vertices of its length
+        moved = 1000.0 * np.linalg.norm(shapedirs[..., : len(error)] * error, axis=1).mean(axis=0)
+        line = {"body": row["body"]}
+        for k, (value, mm) in enumerate(zip(error, moved)):
+            line[f"b{k}"] = f"{value:+.2f} ({mm:.0f})"
+        for name in ("chest", "waist", "hip"):
+            line[name] = f"{row[f'{name}_true_m']:.2f}/{row[f'{name}_fit_m']:.2f}"
+        table.append(line)
+    columns = [("body", "body", "s")] + [(f"Δβ{k} (mm)", f"b{k}", "s") for k in range(len(error))] + [
+        (f"{name} m true/fit", name, "s") for name in ("chest", "waist", "hip")]
+    return _common.format_table(table, columns)
+
+
 # --------------------------------------------------------------------------------------------------------------------
 # Contact sheet
 
@@ -506,7 +527,7 @@ def main(argv: list[str] | None = None) -> int:
     print(_common.describe_machine(info))
     table = [{**r, "bars": "-" if r["bars_met"] is None else ("yes" if r["bars_met"] else "no")} for r in rows]
     print(_common.format_table(table, [
-        ("body", "body", "s"), ("sex", "sex", "s"), ("shape", "shape", "s"), ("scene", "scene", "s"),
+        ("body", "body", "s"), ("model", "model_gender", "s"), ("shape", "shape", "s"), ("scene", "scene", "s"),
         ("detected", "detected_text", "s"), ("det px", "detection_px", ".1f"), ("MPJPE mm", "mpjpe_mm", ".1f"),
         ("PA-MPJPE mm", "pa_mpjpe_mm", ".1f"), ("shape mm", "shape_mm", ".1f"),
         ("stature m true/fit", "stature_text", "s"), ("waist m true/fit", "waist_text", "s"),
@@ -516,6 +537,10 @@ def main(argv: list[str] | None = None) -> int:
           f"translation, not aligned); bars (adults): MPJPE <= {BARS_MM['mpjpe_mm']:g} mm and shape <= "
           f"{BARS_MM['shape_mm']:g} mm; fit s includes the first fit's compile")
     print(f"wall time {elapsed:.0f} s")
+    print()
+    print("Shape directions: fitted minus true betas, in brackets the mean vertex distance (mm) that component's "
+          "error alone moves the zero-pose mesh")
+    print(direction_table(models, rows))
     if args.sheet is not None:
         write_sheet(args.sheet, cells, args.views)
         print(f"wrote {args.sheet}")
