@@ -18,12 +18,15 @@ import cv2
 import numpy as np
 import pytest
 
+from smplx_jax.cameras import Cameras
 from smplx_jax.io import load_cameras, save_cameras, save_fit
 from test_cli_fit import run_cli
 from test_io_calibration import write_easymocap
 from test_io_results import fit_kwargs
 
 DATA = Path(__file__).parent / "data" / "pose2sim_demo"
+OTHER_NAMES = ("north", "east", "south", "west")
+"""Camera names of `other_names.json`: the demo's four cameras under names that no camera-pairing rule pairs."""
 FIT_FPS = 60.0
 """Frame rate of the synthetic fit (`fit_kwargs`) and of the videos made to match it."""
 
@@ -40,10 +43,11 @@ def inputs(tmp_path_factory) -> Path:
     """One folder of valid and damaged input files, shared by every case (each case checks that it is unchanged)."""
     folder = tmp_path_factory.mktemp("inputs")
     shutil.copy(DATA / "Calib.qca.txt", folder / "calib.qca.txt")  # cam01..cam04
-    shutil.copy(DATA / "Calib_scene.toml", folder / "scene.toml")  # int_cam01_img..: not the fit's names
     shutil.copy(DATA / "keypoints_3views_12frames.npz", folder / "keypoints.npz")  # cam01..cam03, 12 frames
     cameras = load_cameras(folder / "calib.qca.txt")
     save_cameras(cameras, folder / "calib.json")
+    save_cameras(Cameras(OTHER_NAMES, cameras.image_size, cameras.K, cameras.dist, cameras.R, cameras.t),
+                 folder / "other_names.json")  # names that pair with none of cam01..cam03, even once normalised
     calibration = json.loads((folder / "calib.json").read_text())
     calibration["cameras"][1]["R"] = [[2, 0, 0], [0, 1, 0], [0, 0, 1]]
     (folder / "not_rotation.json").write_text(json.dumps(calibration))
@@ -218,8 +222,9 @@ CASES = [
      "--png {o}/o.png", ["cut.npz: not a readable .npz file"]),
     ("render: --calib missing", "render --fit {i}/fit.npz --calib {i}/absent.toml --videos {i}/cam01.mp4 "
      "--png {o}/o.png", ["absent.toml: calibration file not found"]),
-    ("render: calibration not the fit's", "render --fit {i}/fit.npz --calib {i}/scene.toml --videos {i}/cam01.mp4 "
-     "--png {o}/o.png", ["scene.toml"]),
+    ("render: calibration not the fit's", "render --fit {i}/fit.npz --calib {i}/other_names.json --videos "
+     "{i}/cam01.mp4 --png {o}/o.png",
+     ["other_names.json", "['cam01', 'cam02']", str(list(OTHER_NAMES)), "--by-order"]),
     ("render: video missing", "render --fit {i}/fit.npz --calib {i}/calib.json --videos {i}/absent/cam01.mp4 "
      "--png {o}/o.png", ["cam01.mp4 does not exist"]),
     ("render: video at another frame rate", "render --fit {i}/fit.npz --calib {i}/calib.json "
@@ -253,8 +258,9 @@ CASES = [
      ["fit.npz: missing keys"]),
     ("fit: calibration not a rotation", "fit --calib {i}/not_rotation.json --keypoints {i}/keypoints.npz --out {o}/f",
      ["not_rotation.json", "'R' is not a rotation"]),
-    ("fit: cameras not in the calibration", "fit --calib {i}/scene.toml --keypoints {i}/keypoints.npz --out {o}/f",
-     ["['cam01', 'cam02', 'cam03'] do not pair with those of the calibration"]),
+    ("fit: cameras not in the calibration", "fit --calib {i}/other_names.json --keypoints {i}/keypoints.npz "
+     "--out {o}/f", ["['cam01', 'cam02', 'cam03'] do not pair with those of the calibration", str(list(OTHER_NAMES)),
+                     "--by-order"]),
     ("fit: --by-order with other counts", "fit --calib {i}/calib.json --keypoints {i}/keypoints.npz --out {o}/f "
      "--by-order", ["4 cameras", "3"]),
     ("fit: --model not a model", "fit --calib {i}/calib.json --keypoints {i}/keypoints.npz --out {o}/f "
@@ -267,8 +273,9 @@ CASES = [
      ["absent.mp4 does not exist"]),
     ("run: camera twice", "run --calib {i}/calib.json --videos {i}/cam01.mp4 {i}/slow/cam01.mp4 --out {o}/r",
      ["['cam01'] repeat"]),
-    ("run: videos not in the calibration", "run --calib {i}/scene.toml --videos {i}/cam01.mp4 {i}/cam02.mp4 "
-     "--out {o}/r", ["videos (file names without suffix) ['cam01', 'cam02']", "do not pair"]),
+    ("run: videos not in the calibration", "run --calib {i}/other_names.json --videos {i}/cam01.mp4 "
+     "{i}/cam02.mp4 --out {o}/r", ["videos (file names without suffix) ['cam01', 'cam02']", "do not pair",
+                                   str(list(OTHER_NAMES)), "--by-order"]),
     ("run: video not a video", "run --calib {i}/calib.json --videos {i}/cam01.mp4 {i}/broken/cam02.mp4 --out {o}/r",
      ["cam02.mp4' could not be opened"]),
     ("run: --out a file", "run --calib {i}/calib.json --videos {i}/cam01.mp4 {i}/cam02.mp4 --out {i}/afile",
