@@ -79,10 +79,12 @@ def config_changes(fps: float) -> dict:
 def captured_output():
     """Pose2Sim's log messages (INFO and above, on the root logger, whose handlers are set aside meanwhile) and its
     stderr (progress bars) go to the StringIO yielded, not to the terminal. Importing Pose2Sim logs too (its
-    matplotlib fallback), which would otherwise install a stderr handler on the root logger for good."""
+    matplotlib fallback), which would otherwise install a stderr handler on the root logger for good, and sets
+    numpy's print options to legacy 1.21 for the whole process: they are put back too."""
     captured = io.StringIO()
     root = logging.getLogger()
     handlers, level = list(root.handlers), root.level
+    printing = np.get_printoptions()
     for handler in handlers:
         root.removeHandler(handler)
     root.addHandler(logging.StreamHandler(captured))
@@ -96,6 +98,7 @@ def captured_output():
         for handler in handlers:
             root.addHandler(handler)
         root.setLevel(level)
+        np.set_printoptions(**printing)
 
 
 def blazepose_order() -> list[tuple[str, int]]:
@@ -345,7 +348,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{_common.describe_machine(info)}")
     print(f"median px in the held-out view over the body landmarks 11-32 with confidence > 0.5 that every method "
           f"places ({min(counts.values())}-{max(counts.values())} per view); wall s per held-out view: the first "
-          f"(fits compile; Pose2Sim imports) and the median of the other {len(names) - 1}")
+          f"(fits compile unless the persistent cache holds them; Pose2Sim imports) and the median of the other "
+          f"{len(names) - 1}")
     print(f"  {'method (3 views)':<52}" + "".join(f"{name:>9}" for name in names)
           + f"{'mean':>9}{'first s':>9}{'later s':>9}")
     for method in methods:
