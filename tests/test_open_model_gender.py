@@ -219,3 +219,21 @@ def test_bad_gender_is_one_line(command, tmp_path, monkeypatch):
     assert code == 2 and len(lines) == 1, err
     assert lines[0] == (f"smplx-jax {command[0]}: error: --gender: 'man' found, expected one of "
                         "['neutral', 'male', 'female']")
+
+
+@pytest.mark.slow  # fits the shared demo's sequence (compiles the fit unless test_cli_fit compiled it first)
+def test_fit_records_the_gender_it_used(tmp_path_factory):
+    """`smplx-jax fit --gender female` fits with the female file and says so in fit.npz and amass.npz."""
+    from test_cli_fit import demo_run
+
+    demo = demo_run(tmp_path_factory)
+    assert demo["code"] == 0, demo["err"]
+    out = tmp_path_factory.mktemp("female_fit")
+    code, _, err = run_cli(["fit", "--calib", str(demo["folder"] / "calibration.json"), "--keypoints",
+                            str(demo["folder"] / "keypoints.npz"), "--out", str(out), "--gender", "female",
+                            "--iterations", "3", "--quiet", "--accept-poor"])
+    assert code == 0, err
+    fit = load_fit(out / "fit.npz")
+    assert fit["gender"] == "female" and fit["model_sha256"] == smplx_jax.load_model(gender="female").sha256
+    with np.load(out / "amass.npz") as f:
+        assert str(f["gender"]) == "female"
