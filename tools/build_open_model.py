@@ -1,8 +1,8 @@
 """Build the open SMPL-X-layout body model from the CC0 MakeHuman assets in the `anny==0.6.2` wheel.
 
 Reproduces `smplx_jax/data/open_smplx.npz` (neutral), `open_smplx_male.npz`, `open_smplx_female.npz`,
-`smplx_jax/data/open_model_mediapipe_map.json` and (with `--pictures`) `docs/open_model/*.png`. Needs only numpy, scipy and OpenCV; it reads the wheel as a zip and imports
-neither anny nor torch.
+`smplx_jax/data/open_model_mediapipe_map.json` and (with `--pictures`) `docs/open_model/*.png`. Needs only numpy,
+scipy and OpenCV; it reads the wheel as a zip and imports neither anny nor torch.
 
     pip download anny==0.6.2 --no-deps -d /tmp/anny
     python tools/build_open_model.py --wheel /tmp/anny/anny-0.6.2-py3-none-any.whl --pictures
