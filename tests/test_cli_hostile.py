@@ -147,6 +147,10 @@ CASES = [
     ("convert: OUT EasyMocap folder a file", "convert {i}/calib.json {i}/afile --format easymocap",
      ["OUT ", "afile is a file"]),
     ("convert: OUT unwritable", "convert {i}/calib.json {ro}/c.json", ["OUT ", "cannot write in folder"]),
+    ("convert: OUT new EasyMocap folder, parent missing", "convert {i}/calib.json {o}/missing/new --format easymocap",
+     ["OUT ", "missing does not exist"]),
+    ("convert: OUT new EasyMocap folder, parent unwritable", "convert {i}/calib.json {ro}/new --format easymocap",
+     ["OUT ", "cannot write in folder"]),
     # export FIT
     ("export: nothing to export", "export {i}/fit.npz", ["nothing to export"]),
     ("export: FIT missing", "export {i}/absent.npz --trc {o}/j.trc", ["absent.npz: file not found"]),

@@ -153,8 +153,12 @@ def test_writer_errors(cameras, tmp_path):
         save_cameras(cameras, tmp_path / "calib.txt")
     with pytest.raises(ValueError, match=r"format: 'opencv' found, expected one of \['json', 'pose2sim'"):
         save_cameras(cameras, tmp_path / "calib.json", format="opencv")
-    with pytest.raises(FileNotFoundError, match=r"nowhere: folder .*nowhere does not exist"):
-        save_cameras(cameras, tmp_path / "nowhere", format="easymocap")
+    with pytest.raises(FileNotFoundError, match=r"new: folder .*nowhere does not exist; create it first"):
+        save_cameras(cameras, tmp_path / "nowhere" / "new", format="easymocap")
+    assert not (tmp_path / "nowhere").exists()
+    (tmp_path / "afile").write_text("a file where the folder goes")
+    with pytest.raises(NotADirectoryError, match=r"afile is a file; expected a folder for intri.yml"):
+        save_cameras(cameras, tmp_path / "afile", format="easymocap")
     skewed = Cameras(cameras.names, cameras.image_size, cameras.K.at[1, 0, 1].set(0.5), cameras.dist, cameras.R,
                      cameras.t)
     with pytest.raises(ValueError, match=r"calib.qca.txt: camera 'cam1' field 'K': skew 0.5 found, expected 0"):
@@ -175,6 +179,9 @@ def test_convert_command(tmp_path, capsys):
     assert main(["convert", str(tmp_path / "calib.toml"), str(tmp_path / "easymocap")]) == 0
     assert_same_cameras(load_cameras(tmp_path / "easymocap"), load_cameras(DEMO / "Calib.qca.txt"),
                         ROUND_TRIP_TOL)
+    assert main(["convert", str(tmp_path / "calib.toml"), str(tmp_path / "new"), "--format", "easymocap"]) == 0
+    assert sorted(p.name for p in (tmp_path / "new").iterdir()) == ["extri.yml", "intri.yml"]  # folder created
+    assert_same_cameras(load_cameras(tmp_path / "new"), load_cameras(DEMO / "Calib.qca.txt"), ROUND_TRIP_TOL)
     assert main(["convert", str(tmp_path / "calib.toml"), str(tmp_path / "out.dat"), "--format", "json"]) == 0
     assert_same_cameras(load_cameras(tmp_path / "out.dat"), load_cameras(DEMO / "Calib.qca.txt"), ROUND_TRIP_TOL)
     assert main(["convert", str(tmp_path / "missing.toml"), str(tmp_path / "x.json")]) == 2

@@ -1,7 +1,9 @@
 """Calibration readers and writer: round trips for every format, the real Pose2Sim demo rig, and every error."""
 
 import json
+import logging
 import re
+import tomllib
 from pathlib import Path
 
 import cv2
@@ -143,6 +145,96 @@ def test_demo_calibrations_agree():
     assert np.all((np.asarray(qca.centers[:, 2]) > 1.6) & (np.asarray(qca.centers[:, 2]) < 2.2))
     _, depth = project(qca, np.array([[0.0, 0.0, 1.0]]))
     assert np.all(np.asarray(depth) > 2)
+
+
+REAL = Path(__file__).resolve().parent / "data" / "pose2sim_real" / "S00_Demo_Session" / "S00_Calibration"
+"""Pose2Sim's own conversion of its demo's Calib.qca.txt (Calib_qualisys.toml) beside that .qca.txt (BSD-3, a948c20)."""
+
+
+def _image_grid_points(cameras: Cameras, c: int, depth: float = 3.0) -> np.ndarray:
+    """World points `(N, 3)` seen by camera `c` on a grid over its whole image (to the corners), `depth` m away."""
+    w, h = (int(v) for v in np.asarray(cameras.image_size[c]))
+    u, v = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 15))
+    pixels = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
+    rays = pixels @ np.linalg.inv(np.asarray(cameras.K[c])).T  # camera frame, z = 1
+    R, t = np.asarray(cameras.R[c]), np.asarray(cameras.t[c])
+    return (depth * rays - t) @ R  # X = Rᵀ (x_cam - t)
+
+
+def _cv2_project(points, K, dist, R, t) -> np.ndarray:
+    projected, _ = cv2.projectPoints(points, cv2.Rodrigues(np.asarray(R, np.float64))[0], np.asarray(t, np.float64),
+                                     np.asarray(K, np.float64), np.asarray(dist, np.float64))
+    return projected.reshape(-1, 2)
+
+
+def test_pose2sim_qca_conversion_distortion_is_multiplied_back(caplog):
+    """Pose2Sim's qca -> TOML converter divides k1 k2 p1 p2 by 64 (every version, 2022-2026): the TOML reader
+    multiplies them back, so that the TOML projects (cv2.projectPoints) as the .qca.txt it came from does."""
+    with caplog.at_level(logging.WARNING, logger="smplx_jax.io"):
+        toml = load_cameras(REAL / "Calib_qualisys.toml")
+    qca = load_cameras(REAL / "Calib.qca.txt")
+    assert toml.names == qca.names == ("cam_01", "cam_02", "cam_03", "cam_04")
+    messages = [r.getMessage() for r in caplog.records]
+    assert len(messages) == 1 and "Calib_qualisys.toml: read as Pose2Sim's conversion of a Qualisys .qca.txt" in \
+        messages[0] and "distortion multiplied by 64" in messages[0], messages
+    np.testing.assert_allclose(toml.dist, qca.dist, atol=1e-12, err_msg="dist")
+    np.testing.assert_allclose(toml.K, qca.K, atol=1e-9, err_msg="K")
+    written = tomllib.loads((REAL / "Calib_qualisys.toml").read_text())  # the file's own numbers, not our reader's
+    for c, name in enumerate(qca.names):
+        points = _image_grid_points(qca, c)
+        reference = _cv2_project(points, qca.K[c], qca.dist[c], qca.R[c], qca.t[c])
+        ours = _cv2_project(points, toml.K[c], toml.dist[c], toml.R[c], toml.t[c])
+        as_written = _cv2_project(points, written[name]["matrix"], written[name]["distortions"],
+                                  toml.R[c], toml.t[c])
+        np.testing.assert_allclose(ours, reference, atol=1e-6, err_msg=name)
+        # measured: the distortion as written (divided by 64) moves the image edges 5.6-9.6 px
+        assert np.max(np.linalg.norm(as_written - reference, axis=1)) > 4, name
+
+
+def test_toml_distortion_read_as_written_otherwise(tmp_path, caplog):
+    """A TOML that is not Pose2Sim's /64 conversion keeps its distortion: Pose2Sim's own (scene) calibration, and
+    the .qca.txt written as TOML by `save_cameras` (its six-decimal coefficients undivided)."""
+    qca = load_cameras(REAL / "Calib.qca.txt")
+    save_cameras(qca, tmp_path / "ours.toml")
+    with caplog.at_level(logging.WARNING, logger="smplx_jax.io"):
+        assert_same_cameras(load_cameras(tmp_path / "ours.toml"), qca, 1e-9)
+        scene = load_cameras(DEMO / "Calib_scene.toml")
+    written = tomllib.loads((DEMO / "Calib_scene.toml").read_text())
+    np.testing.assert_array_equal(scene.dist[:, :4], [written[n]["distortions"] for n in scene.names])
+    assert caplog.records == []
+
+
+def _toml_with_centres(tmp_path: Path, centres: np.ndarray) -> Path:
+    """A TOML of three cameras at `centres (3, 3)` looking along +y, +x, -y (distinct rotations)."""
+    base = random_cameras(np.random.default_rng(12), num_cameras=3)
+    R = np.stack([cv2.Rodrigues(np.array([-np.pi / 2, 0.0, 0.0]))[0] @ cv2.Rodrigues(np.array([0, 0, a]))[0]
+                  for a in (0.0, np.pi / 2, np.pi)])
+    t = -np.einsum("cij,cj->ci", R, centres)
+    write_pose2sim_toml(Cameras(base.names, base.image_size, base.K, base.dist, R, t), tmp_path / "calib.toml")
+    return tmp_path / "calib.toml"
+
+
+@pytest.mark.parametrize("centres, what", [
+    (np.zeros((3, 3)), r"every camera centre is at z = 0"),  # rotation and translation left at zero
+    (np.array([[1.0, 0, 0], [0, 2.0, 0], [-3.0, 0, 0]]), r"every camera centre is at z = 0"),
+    (np.array([[0.5, 0.5, 1.5]] * 3), r"every camera centre is at the same point \[0.5, 0.5, 1.5\]"),
+])
+def test_toml_placeholder_extrinsics_load_with_a_warning(tmp_path, caplog, centres, what):
+    path = _toml_with_centres(tmp_path, centres)
+    with caplog.at_level(logging.WARNING, logger="smplx_jax.io"):
+        cameras = load_cameras(path)
+    np.testing.assert_allclose(cameras.centers, centres, atol=1e-9)
+    assert len(caplog.records) == 1
+    assert re.search(r"calib.toml: the extrinsics look like placeholders \(" + what + r", within 1 mm",
+                     caplog.records[0].getMessage()), caplog.records[0].getMessage()
+
+
+def test_toml_real_extrinsics_do_not_warn(tmp_path, caplog):
+    centres = np.array([[3.0, 0.0, 1.8], [0.0, 3.0, 0.0005], [-3.0, 0.0, 1.7]])  # one camera on the floor
+    with caplog.at_level(logging.WARNING, logger="smplx_jax.io"):
+        load_cameras(_toml_with_centres(tmp_path, centres))
+        load_cameras(DEMO / "Calib_scene.toml")
+    assert caplog.records == []
 
 
 def test_demo_video_sizes_are_flagged_and_rescaled():
@@ -288,10 +380,29 @@ def test_easymocap_errors(cameras, tmp_path):
         load_cameras(tmp_path)
     write_easymocap(cameras, tmp_path)
     fs = cv2.FileStorage(str(tmp_path / "extri.yml"), cv2.FILE_STORAGE_WRITE)
-    fs.write("names", ["cam0", "cam1"])
+    fs.write("names", ["other"])
     fs.release()
-    with pytest.raises(ValueError, match=r"extri.yml: camera names \['cam0', 'cam1'\] differ from intri.yml's"):
+    with pytest.raises(ValueError, match=r"no camera is in both files: intri.yml names \['cam0', 'cam1', 'cam2'\], "
+                                         r"extri.yml \['other'\]"):
         load_cameras(tmp_path)
+
+
+def test_easymocap_uses_the_cameras_both_files_name(tmp_path, caplog):
+    """EasyMocap keeps every camera it calibrated in intri.yml (32 here) and one session's in extri.yml (11): the 11
+    load, in intri.yml's order, and one warning names the 21 left out."""
+    many = random_cameras(np.random.default_rng(11), num_cameras=32)
+    session = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31]
+    write_easymocap(many, tmp_path)
+    extri_only = tmp_path / "session"
+    extri_only.mkdir()
+    write_easymocap(many.select([many.names[c] for c in session[::-1]]), extri_only)  # another order
+    (tmp_path / "extri.yml").write_text((extri_only / "extri.yml").read_text())
+    with caplog.at_level(logging.WARNING, logger="smplx_jax.io"):
+        loaded = load_cameras(tmp_path)
+    assert_same_cameras(loaded, many.select([many.names[c] for c in session]))
+    left_out = [name for c, name in enumerate(many.names) if c not in session]
+    assert [r.getMessage().split(": ", 1)[1] for r in caplog.records] == [
+        f"using the 11 cameras both files name; left out 21 only in intri.yml: {left_out}"]
 
 
 def test_qualisys_errors(cameras, tmp_path):

@@ -13,7 +13,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", type=Path, metavar="IN", help="calibration to read (format found from its content)")
     parser.add_argument("out", type=Path, metavar="OUT",
                         help="file to write: .json, .toml (Pose2Sim), .qca.txt (Qualisys), or a folder / intri.yml "
-                             "(EasyMocap)")
+                             "(EasyMocap; with --format easymocap a new folder is created in an existing one)")
     parser.add_argument("--format", default=None, choices=("json", "pose2sim", "easymocap", "qualisys"),
                         help="output format (default: from OUT's name)")
 
@@ -25,7 +25,9 @@ def run(args: argparse.Namespace) -> int:
     from smplx_jax.io._calibration import calibration_format
 
     if (args.format or calibration_format(args.out)) == "easymocap":  # two files in the folder OUT (or OUT's)
-        check_out_file(easymocap_folder(args.out) / INTRINSICS_NAME, "OUT")
+        folder = easymocap_folder(args.out)
+        # an existing folder must take the files; a new one is made in an existing, writable folder
+        check_out_file(folder / INTRINSICS_NAME if folder.exists() else folder, "OUT")
     else:
         check_out_file(args.out, "OUT")
     cameras = load_cameras(args.source)

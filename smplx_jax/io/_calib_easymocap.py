@@ -18,7 +18,7 @@ import numpy as np
 
 from smplx_jax.cameras import Cameras
 from smplx_jax.io._atomic import atomic_write
-from smplx_jax.io._camera_checks import as_array, build_cameras, check_rotation, rodrigues_to_matrix
+from smplx_jax.io._camera_checks import LOG, as_array, build_cameras, check_rotation, rodrigues_to_matrix
 
 INTRINSICS_NAME = "intri.yml"
 EXTRINSICS_NAME = "extri.yml"
@@ -78,15 +78,29 @@ def _matrix(path: Path, storage, key: str, camera: str, required: bool = True):
     return value
 
 
+def shared_names(source: str, intri_names: list[str], extri_names: list[str]) -> list[str]:
+    """The cameras both files name, in `intri.yml`'s order; a warning names those only one file has (EasyMocap
+    keeps the intrinsics of every camera it ever calibrated, the extrinsics of one session's)."""
+    names = [name for name in intri_names if name in extri_names]
+    if not names:
+        raise ValueError(f"{source}: no camera is in both files: {INTRINSICS_NAME} names {intri_names}, "
+                         f"{EXTRINSICS_NAME} {extri_names}; expected the same cameras in both")
+    only_intri = [name for name in intri_names if name not in names]
+    only_extri = [name for name in extri_names if name not in names]
+    if only_intri or only_extri:
+        left_out = "; ".join(f"{len(only)} only in {file}: {only}" for file, only in
+                             ((INTRINSICS_NAME, only_intri), (EXTRINSICS_NAME, only_extri)) if only)
+        LOG.warning(f"{source}: using the {len(names)} cameras both files name; left out {left_out}")
+    return names
+
+
 def read_easymocap(path: Path) -> Cameras:
     intri_path, extri_path = easymocap_pair(path)
     intri, extri = _open(intri_path), _open(extri_path)
-    names = _names(intri_path, intri)
+    intri_names = _names(intri_path, intri)
     extri_names = _names(extri_path, extri)
-    if sorted(names) != sorted(extri_names):
-        raise ValueError(f"{extri_path}: camera names {extri_names} differ from {intri_path.name}'s {names}; "
-                         f"expected the same cameras in both files")
     source = f"{intri_path.parent}/{{{INTRINSICS_NAME},{EXTRINSICS_NAME}}}"
+    names = shared_names(source, intri_names, extri_names)
     entries = []
     for name in names:
         K = as_array(str(intri_path), name, f"K_{name}", _matrix(intri_path, intri, f"K_{name}", name), (3, 3))
@@ -126,13 +140,31 @@ def easymocap_folder(path) -> Path:
 
 def write_easymocap(cameras: Cameras, path) -> None:
     """Write `cameras` as EasyMocap's `intri.yml` + `extri.yml` in the folder `path` (or beside `path` when it names
-    either file); each file is written atomically. FileNotFoundError if the folder does not exist."""
+    either file); each file is written atomically. The folder is created when its parent exists (and removed again
+    if the writing fails); FileNotFoundError if the parent does not exist either."""
+    folder = easymocap_folder(path)
+    if folder.is_dir():
+        _write_easymocap_files(cameras, folder)
+        return
+    if folder.exists():
+        raise NotADirectoryError(f"{path}: {folder} is a file; expected a folder for {INTRINSICS_NAME} and "
+                                 f"{EXTRINSICS_NAME}")
+    if not folder.parent.is_dir():
+        raise FileNotFoundError(f"{path}: folder {folder.parent} does not exist; create it first (EasyMocap's "
+                                f"calibration is two files, {INTRINSICS_NAME} and {EXTRINSICS_NAME}, in one folder, "
+                                f"which is created in an existing folder)")
+    folder.mkdir()
+    try:
+        _write_easymocap_files(cameras, folder)
+    except BaseException:
+        if not any(folder.iterdir()):
+            folder.rmdir()
+        raise
+
+
+def _write_easymocap_files(cameras: Cameras, folder: Path) -> None:
     import cv2
 
-    folder = easymocap_folder(path)
-    if not folder.is_dir():
-        raise FileNotFoundError(f"{path}: folder {folder} does not exist; create it first (EasyMocap's calibration is "
-                                f"two files, {INTRINSICS_NAME} and {EXTRINSICS_NAME}, in one folder)")
     with atomic_write(folder / INTRINSICS_NAME) as intri_temp, atomic_write(folder / EXTRINSICS_NAME) as extri_temp:
         intri = cv2.FileStorage(str(intri_temp), cv2.FILE_STORAGE_WRITE)
         extri = cv2.FileStorage(str(extri_temp), cv2.FILE_STORAGE_WRITE)

@@ -5,6 +5,9 @@ One table per camera (any table but `metadata`) with `name`, `size` [w, h], `mat
 The writer follows Pose2Sim's own `toml_write` (Pose2Sim/calibration.py): the camera tables in order, then
 `[metadata]` with `adjusted = false` and `error = 0.0`; sizes as floats; a fifth distortion term (k3) is written
 only when it is not zero (Pose2Sim passes the list to OpenCV, which takes 4 or 5).
+The reader recognises Pose2Sim's conversion of a Qualisys `.qca.txt` (distortion divided by 64: `divided_by_64`)
+and multiplies it back, and warns about placeholder extrinsics (`warn_placeholder_extrinsics`), both on the
+`smplx_jax.io` logger.
 """
 
 from __future__ import annotations
@@ -17,9 +20,18 @@ import numpy as np
 
 from smplx_jax.cameras import Cameras
 from smplx_jax.io._atomic import atomic_write
-from smplx_jax.io._camera_checks import build_cameras, rodrigues_to_matrix
+from smplx_jax.io._calib_qualisys import SUBPIXELS_PER_PIXEL
+from smplx_jax.io._camera_checks import LOG, build_cameras, rodrigues_to_matrix
 
 TOML_KEYS = ("size", "matrix", "distortions", "rotation", "translation")
+QCA_DECIMALS = 6
+"""Decimals of the numbers in a Qualisys `.qca.txt` (`focalLengthU="107599.671875"`,
+`radialDistortion1="-0.046183"`)."""
+QCA_GRID_TOL = 1e-9
+"""How near `64 * value` must lie to a `QCA_DECIMALS`-decimal number for `value` to read as a `.qca.txt` number
+divided by 64 (a float64 division by 64 is exact; a full-precision OpenCV value lies there by chance ~1e-3 times)."""
+PLACEHOLDER_TOL_M = 1e-3
+"""Camera centres closer than this (metres) to z = 0, or to each other, read as placeholder extrinsics."""
 
 
 def read_pose2sim_toml(path, text: str) -> Cameras:
@@ -43,7 +55,60 @@ def read_pose2sim_toml(path, text: str) -> Cameras:
                         "dist": table["distortions"],
                         "R": rodrigues_to_matrix(str(path), name, "rotation", table["rotation"]),
                         "t": table["translation"]})
-    return build_cameras(str(path), entries)
+    cameras = build_cameras(str(path), entries)  # validated; the checks below read the file's float64 numbers
+    K = np.stack([np.asarray(entry["K"], dtype=np.float64) for entry in entries])
+    dist = np.stack([np.ravel(np.asarray(entry["dist"], dtype=np.float64))[:4] for entry in entries])  # k1 k2 p1 p2
+    if divided_by_64(K, dist):
+        LOG.warning(f"{path}: read as Pose2Sim's conversion of a Qualisys .qca.txt, which divides the distortion "
+                    f"coefficients by 64 (64 × every fx, fy, cx, cy, k1, k2, p1, p2 has the .qca.txt's "
+                    f"{QCA_DECIMALS} decimals): distortion multiplied by 64 (camera {cameras.names[0]!r}: "
+                    f"{dist[0].tolist()} -> {(SUBPIXELS_PER_PIXEL * dist[0]).tolist()}), as load_cameras reads "
+                    f"the .qca.txt itself")
+        cameras = build_cameras(str(path), [{**entry, "dist": SUBPIXELS_PER_PIXEL * np.asarray(entry["dist"],
+                                                                                               dtype=np.float64)}
+                                            for entry in entries])
+    warn_placeholder_extrinsics(path, cameras)
+    return cameras
+
+
+def _on_qca_grid(values: np.ndarray) -> np.ndarray:
+    """Whether each value is a number with at most `QCA_DECIMALS` decimals (within `QCA_GRID_TOL`)."""
+    return np.abs(values - np.round(values, QCA_DECIMALS)) < QCA_GRID_TOL
+
+
+def divided_by_64(K: np.ndarray, dist: np.ndarray) -> bool:
+    """Whether a TOML's intrinsics `K (C, 3, 3)` and `dist (C, 4)` (k1 k2 p1 p2, as written) are Pose2Sim's
+    conversion of a Qualisys `.qca.txt`, whose distortion it divides by 64.
+
+    Every version of Pose2Sim's `calib_qca_to_toml` / `calibration.read_qca` (2022-2026) divides k1 k2 p1 p2 by 64
+    along with the focal lengths and centre, which the `.qca.txt` gives in 1/64 pixel. The coefficients are
+    unitless (our `.qca.txt` reader takes them as they are), and no change of units scales k1 (of r²) and k2 (of
+    r⁴) alike, so the division only shrinks the lens model to 1/64 of itself. Such a file is recognised by its
+    numbers: for every camera, 64 × fx, fy, cx, cy, k1, k2, p1, p2 have at most `QCA_DECIMALS` decimals (the
+    `.qca.txt`'s), while the distortion as written has more (a TOML written from a `.qca.txt` without the
+    division, as `save_cameras` writes it, keeps six decimals and is read as it is).
+    """
+    intrinsics = np.concatenate([K[:, [0, 1, 0, 1], [0, 1, 2, 2]], dist], axis=1)  # fx fy cx cy k1 k2 p1 p2
+    return bool(np.all(_on_qca_grid(SUBPIXELS_PER_PIXEL * intrinsics))
+                and np.all(np.any(~_on_qca_grid(dist), axis=1)))
+
+
+def warn_placeholder_extrinsics(path, cameras: Cameras) -> None:
+    """Warn when the extrinsics look like placeholders: several cameras whose centres `-Rᵀ t` all lie at z = 0,
+    or all at one point (within `PLACEHOLDER_TOL_M`), as in a TOML written before the extrinsic calibration."""
+    R, t = np.asarray(cameras.R, dtype=np.float64), np.asarray(cameras.t, dtype=np.float64)
+    centres = -np.einsum("cji,cj->ci", R, t)  # C = -Rᵀ t, world metres
+    if cameras.num_cameras < 2:
+        return
+    if np.all(np.abs(centres[:, 2]) < PLACEHOLDER_TOL_M):
+        what = "every camera centre is at z = 0"
+    elif np.all(np.linalg.norm(centres - centres[0], axis=1) < PLACEHOLDER_TOL_M):
+        what = f"every camera centre is at the same point {np.round(centres[0], 4).tolist()}"
+    else:
+        return
+    LOG.warning(f"{path}: the extrinsics look like placeholders ({what}, within {PLACEHOLDER_TOL_M * 1000:g} mm; "
+                f"centres {np.round(centres, 3).tolist()} m): fits will not triangulate; calibrate the extrinsics "
+                f"(Pose2Sim's calibration step, extrinsics) or pass the calibration that has them")
 
 
 def _toml_key(name: str) -> str:

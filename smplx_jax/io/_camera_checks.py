@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from smplx_jax.cameras import NUM_DISTORTION, Cameras
 
+LOG = logging.getLogger("smplx_jax.io")
+"""The io floor's logger: warnings about files that load but look wrong (cameras left out, placeholders)."""
 ROTATION_TOL = 1e-5  # max |RᵀR - I| and |det R - 1| accepted for a rotation matrix read from a file
 
 
