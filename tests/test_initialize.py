@@ -14,6 +14,7 @@ import pytest
 import smplx_jax
 from smplx_jax.fitting._start import (
     BODY_SWAP,
+    SWAP_GROUPS,
     BONES,
     TORSO,
     chirality,
@@ -117,8 +118,10 @@ def test_place_globally_recovers_pose_and_interpolates_unseen_frames():
 
 def test_detect_swaps_finds_the_swapped_view_frames(swapped_sequence):
     seq = swapped_sequence
-    found = detect_swaps(seq.cameras, seq.keypoints.body)
-    assert found.shape == seq.swapped.shape
+    parts = detect_swaps(seq.cameras, seq.keypoints.body)
+    assert parts.shape == seq.swapped.shape + (len(SWAP_GROUPS),)
+    np.testing.assert_array_equal(parts.all(-1), parts.any(-1), err_msg="a whole-body swap repaired in part only")
+    found = parts.any(-1)
     missed = int(np.sum(seq.swapped & ~found))
     false = int(np.sum(found & ~seq.swapped))
     assert missed <= MAX_MISSED_SWAP_FRAMES, f"{missed} of {seq.swapped.sum()} swapped view-frames missed"
@@ -141,10 +144,94 @@ def test_detect_swaps_on_real_three_views_blames_the_swapped_view():
     cameras = cameras.select([f"int_{name}_img" for name in keypoints.camera_names])
     cameras = rescale_cameras(smplx_jax.Cameras(keypoints.camera_names, cameras.image_size, cameras.K, cameras.dist,
                                                 cameras.R, cameras.t), keypoints.image_size)
-    swapped = detect_swaps(cameras, np.asarray(keypoints.body, np.float64))
+    swapped = detect_swaps(cameras, np.asarray(keypoints.body, np.float64)).any(-1)
     assert not swapped[0].any() and not swapped[2].any(), "cam01 or cam04 blamed for cam02's swap"
     frames = np.flatnonzero(swapped[1]) + 60
-    assert set(range(68, 74)) <= set(frames) <= set(range(66, 76)), frames
+    # and the arms of frame 60 and the single frames 61 and 65 (test_part_swaps_on_real_detections)
+    assert set(range(68, 74)) | {60, 61, 65} <= set(frames) <= set(range(60, 76)), frames
+
+
+def _real_extract(name: str):
+    """Keypoints of a tests/data extract of the Pose2Sim demo and its cameras, paired and rescaled as fit does."""
+    from pathlib import Path
+
+    from smplx_jax.io import load_cameras, load_keypoints
+    from smplx_jax.io._matching import rescale_cameras
+
+    data = Path(__file__).parent / "data" / "pose2sim_demo"
+    keypoints = load_keypoints(data / name)
+    cameras = load_cameras(data / "Calib_scene.toml")
+    cameras = cameras.select([f"int_{camera}_img" for camera in keypoints.camera_names])
+    cameras = rescale_cameras(smplx_jax.Cameras(keypoints.camera_names, cameras.image_size, cameras.K, cameras.dist,
+                                                cameras.R, cameras.t), keypoints.image_size)
+    return keypoints, cameras
+
+
+PART_SWAP_FIRST_FRAME = 56
+"""keypoints_partswap_4views_29frames.npz holds frames 56-84 of the demo's four views."""
+
+
+@pytest.fixture(scope="module")
+def part_swaps():
+    keypoints, cameras = _real_extract("keypoints_partswap_4views_29frames.npz")
+    body = np.asarray(keypoints.body, np.float64)
+    return cameras, body, detect_swaps(cameras, body)
+
+
+def test_part_swaps_on_real_detections(part_swaps):
+    """Real detections (Pose2Sim demo, frames 56-84, four views): MediaPipe mirrors cam02's whole body in frames
+    56-59 and 67-74, only its arms in frame 60 (the legs are right), and its whole body for the single frames 61
+    and 65 (the other views agree on each, by a wide margin). A whole-body repair flipped the good legs of frame 60
+    and dropped the one-frame swaps."""
+    _, _, swapped = part_swaps
+    upper, lower = list(SWAP_GROUPS).index("upper"), list(SWAP_GROUPS).index("lower")
+    others = np.delete(swapped, 1, axis=0)
+    assert not others.any(), f"views other than cam02 flagged: {np.argwhere(others).tolist()}"
+    frames = {name: set((np.flatnonzero(swapped[1, :, g]) + PART_SWAP_FIRST_FRAME).tolist())
+              for name, g in (("upper", upper), ("lower", lower))}
+    whole = set(range(56, 60)) | set(range(67, 75))
+    assert whole | {60, 61, 65} <= frames["upper"] <= whole | {60, 61, 62, 63, 64, 65, 66}, frames["upper"]
+    assert whole | {61, 65} <= frames["lower"] <= whole | {61, 62, 63, 64, 65, 66}, frames["lower"]
+    assert 60 not in frames["lower"], "frame 60's legs are right: only the arms are mirrored"
+
+
+def test_part_swap_repair_makes_no_view_worse(part_swaps):
+    """Only cam02's labels change, and against the triangulation of the other three views (which the repair leaves
+    as they are) its body fits the repaired labels at least as well as the detector's in every frame, and far
+    better over the extract."""
+    from smplx_jax.cameras import triangulate_leave_one_out
+    from smplx_jax.fitting._start import _view_error
+
+    cameras, body, swapped = part_swaps
+    hands = body[:, :, :0]
+    repaired = repair_swaps({"body": body, "left_hand": hands, "right_hand": hands}, swapped)["body"]
+    np.testing.assert_array_equal(np.delete(repaired, 1, axis=0), np.delete(body, 1, axis=0))
+    reference = triangulate_leave_one_out(cameras, body, min_confidence=0.5)[1]  # cam01, cam03, cam04
+    camera = cameras.select(["cam02"])
+    before, after = _view_error(camera, reference, body[1]), _view_error(camera, reference, repaired[1])
+    worse = np.flatnonzero(after > before + 0.5)
+    assert not len(worse), (f"cam02 worse after the repair in frames {(worse + PART_SWAP_FIRST_FRAME).tolist()}: "
+                            f"{before[worse].round(1).tolist()} -> {after[worse].round(1).tolist()} px")
+    assert np.nanmean(after) < 0.4 * np.nanmean(before), (np.nanmean(before), np.nanmean(after))
+
+
+def test_repair_swaps_mirrors_only_the_flagged_part():
+    rng = np.random.default_rng(SEED)
+    body = rng.normal(size=(2, 3, 33, 3))
+    left, right = rng.normal(size=(2, 3, 21, 3)), rng.normal(size=(2, 3, 21, 3))
+    flags = np.zeros((2, 3, len(SWAP_GROUPS)), bool)
+    flags[1, 2, list(SWAP_GROUPS).index("lower")] = True  # legs only: hands stay
+    flags[0, 1, list(SWAP_GROUPS).index("upper")] = True  # arms and head: hands exchange
+    out = repair_swaps({"body": body, "left_hand": left, "right_hand": right}, flags)
+    np.testing.assert_array_equal(out["body"][1, 2, 23:], body[1, 2, BODY_SWAP[23:]])
+    np.testing.assert_array_equal(out["body"][1, 2, :23], body[1, 2, :23])
+    np.testing.assert_array_equal(out["left_hand"][1, 2], left[1, 2])
+    np.testing.assert_array_equal(out["body"][0, 1, :23], body[0, 1, BODY_SWAP[:23]])
+    np.testing.assert_array_equal(out["body"][0, 1, 23:], body[0, 1, 23:])
+    np.testing.assert_array_equal(out["left_hand"][0, 1], right[0, 1])
+    untouched = np.ones((2, 3), bool)
+    untouched[1, 2] = untouched[0, 1] = False
+    np.testing.assert_array_equal(out["body"][untouched], body[untouched])
 
 
 def test_detect_swaps_flags_nothing_on_a_clean_sequence(clean_sequence):
@@ -159,9 +246,10 @@ def test_detect_swaps_with_two_views_finds_the_swapped_view(model, swap_view):
     seq = synthetic_sequence(model, num_cameras=4, num_frames=NUM_FRAMES, swap_view=swap_view, swap_frames=20,
                              seed=SEED)
     two = seq.cameras.select(seq.cameras.names[:2])
-    found = detect_swaps(two, seq.keypoints.body[:2])
+    parts = detect_swaps(two, seq.keypoints.body[:2])
     truth = seq.swapped[:2]
-    assert found.shape == (2, NUM_FRAMES)
+    assert parts.shape == (2, NUM_FRAMES, len(SWAP_GROUPS))
+    found = parts.any(-1)
     missed, false = int(np.sum(truth & ~found)), int(np.sum(found & ~truth))
     assert missed <= MAX_MISSED_SWAP_FRAMES, f"{missed} of {truth.sum()} swapped view-frames missed (view {swap_view})"
     assert false <= MAX_FALSE_SWAP_FRAMES, f"{false} view-frames wrongly flagged, per view {found.sum(1).tolist()}"
@@ -180,6 +268,11 @@ def test_chirality_tells_mirrored_labels_apart(clean_sequence):
     body = np.asarray(clean_sequence.mediapipe_3d["body"])
     assert np.all(chirality(body) > 0.05)
     assert np.all(chirality(body[:, BODY_SWAP]) < -0.05)
+    for name, part in SWAP_GROUPS.items():  # each part judged on its own: its labels mirrored alone face backward
+        mirrored = body.copy()
+        mirrored[:, part] = body[:, BODY_SWAP[part]]
+        assert np.all(chirality(body, part) > 0.02), name
+        assert np.all(chirality(mirrored, part) < -0.02), name
 
 
 def test_repair_swaps_undoes_the_swap(swapped_sequence, clean_sequence):

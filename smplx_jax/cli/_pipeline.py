@@ -279,6 +279,10 @@ def write_outputs(out: Path, result, model, cameras, *, frame_start: int = 0, gl
             model_sha256=result.model_sha256, gender=model.gender,
             extra={"interpolated": np.asarray(result.interpolated, bool), "swapped": np.asarray(result.swapped, bool),
                    "rejected": np.asarray(result.rejected, bool),
+                   **({} if result.robust_error_px is None else {
+                       "robust_error_px": np.asarray(result.robust_error_px, np.float64),
+                       "disagreeing": np.asarray(result.disagreeing, bool),
+                       "swapped_parts": np.asarray(result.swapped_parts, bool)}),
                    "frame_index": frame_start + np.arange(result.num_frames),
                    "quality": np.array(result.quality.to_json()),
                    "landmark_offsets": np.asarray(result.landmark_offsets, np.float64)}),
@@ -308,10 +312,13 @@ def fit_report(result, frame_start: int = 0) -> bytes:
     from smplx_jax.viz import StageCost, plot_fit_report
 
     stages = [StageCost(s.name, s.initial_cost, s.cost, int(sum(s.steps)), s.seconds) for s in result.stats.stages]
-    error = np.where(np.asarray(result.rejected).T, np.nan, np.asarray(result.reprojection_error_px, np.float64))
+    robust = result.robust_error_px is not None
+    error = np.asarray(result.robust_error_px if robust else result.reprojection_error_px, np.float64)
+    error = np.where(np.asarray(result.rejected).T, np.nan, error)
     verdict = result.quality.verdict if result.quality is not None else "not assessed"
     return plot_fit_report(error, result.camera_names, frame_numbers=frame_start + np.arange(result.num_frames),
                            swapped=np.asarray(result.swapped) | np.asarray(result.rejected),
+                           disagreeing=result.disagreeing, error_kind="median" if robust else "mean",
                            interpolated=np.asarray(result.interpolated), betas=np.asarray(result.betas),
                            stages=stages, title=f"{result.num_frames} frames x {len(result.camera_names)} views, "
                                                 f"{result.model_name}; fit quality: {verdict}")

@@ -43,7 +43,8 @@ def write_fit_report(path: Path, fitted: dict, fit: Path) -> Path:
     if path.suffix.lower() != ".png":
         raise ValueError(f"--report {path}: expected a .png file name")
     extra = fitted["extra"]
-    errors = np.asarray(fitted["reprojection_error_px"], np.float64)
+    robust = "robust_error_px" in extra
+    errors = np.asarray(extra["robust_error_px"] if robust else fitted["reprojection_error_px"], np.float64)
     num_frames = errors.shape[0]
 
     def optional(key, shape):
@@ -57,6 +58,8 @@ def write_fit_report(path: Path, fitted: dict, fit: Path) -> Path:
 
     png = plot_fit_report(errors, fitted["camera_names"], frame_numbers=optional("frame_index", (num_frames,)),
                           swapped=optional("swapped", (len(fitted["camera_names"]), num_frames)),
+                          disagreeing=optional("disagreeing", (len(fitted["camera_names"]), num_frames)),
+                          error_kind="median" if robust else "mean",
                           interpolated=optional("interpolated", (num_frames,)), betas=fitted["params"]["betas"],
                           stages=stage_costs(extra),
                           title=f"{fit}: {num_frames} frames, {len(fitted['camera_names'])} views, "

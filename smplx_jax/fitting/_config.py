@@ -56,7 +56,13 @@ class FitConfig:
     hand_reg_scale: float = 1.0
     """Relative weight of hand pose regularisation (about the model's hand mean)."""
     shape_reg_scale: float = 1.0
-    """Relative weight of betas regularisation."""
+    """Relative weight of the betas' prior, w_reg * shape_reg_scale * |betas|^2 paid in every frame (like the pose
+    prior), so that it does not fade as the sequence grows: the gaps that pull the shape (where the detector puts
+    shoulders, hips and ankles against where the model map puts them) repeat in every frame, so more frames bring no
+    new evidence about them. A shape direction the keypoints observe well (stature: about 9 cm of keypoint motion
+    per unit) is set by the data, one they barely see (most girths: about 1 mm per unit) stays near the population
+    mean. Measured on the shared real sequence (4 views): split over the frames (the earlier rule) the betas reached
+    |beta| 6.9 with a 1.33 m chest on a slim man; paid per frame, |beta| <= 0.6, chest 1.00 m, waist 0.80 m."""
     expression_reg_scale: float = 1.0
     """Relative weight of expression (and jaw) regularisation."""
     smooth_joints_weight: float = 2.0e4

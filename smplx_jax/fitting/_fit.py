@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Sequence
 from typing import Callable
 
@@ -19,12 +20,12 @@ from smplx_jax.fitting._cache import enable_compilation_cache
 from smplx_jax.fitting._config import FitConfig
 from smplx_jax.fitting._posing import FrameConstants, offset_contribution
 from smplx_jax.fitting._problem import FitProblem, prepare
-from smplx_jax.fitting._quality import FitQuality, assess_fit, detection_size_px
+from smplx_jax.fitting._quality import FitQuality, QualityLimits, assess_fit, detection_size_px
 from smplx_jax.fitting._sharded import solve_windows, stack_windows, window_devices, window_mesh
 from smplx_jax.fitting._stages import Stage
 from smplx_jax.fitting._variables import Layout
 from smplx_jax.landmarks import NUM_BODY_LANDMARKS, NUM_LANDMARKS, Keypoints
-from smplx_jax.model import BodyParams, SMPLXModel, pose_points
+from smplx_jax.model import BodyParams, SMPLXModel, assess_shape, pose_points
 from smplx_jax.solvers import SequenceProblem, SolveSettings, SolveStats, solve_sequence
 
 SHAPE_SAMPLE_FRAMES = 128
@@ -77,8 +78,14 @@ class FitResult:
             the joint it is attached to (FitConfig.landmark_offsets); NaN where none was learnt or used.
         reprojection_error_px: (F, C) mean pixel error of the body keypoints used in each view, NaN where the view
             saw none.
+        robust_error_px: (F, C) median pixel error of the confident body landmarks 11-32 in each view (what the
+            robust fit answers to; the mean above includes the points it let go), NaN where the view saw none.
+        disagreeing: (C, F) view-frames whose detections disagree with the fit (a third or more of their
+            confident body landmarks beyond ``QualityLimits.disagree_scale`` robust scales: let go by the robust
+            loss); the quality gate lists them.
         interpolated: (F,) frames without enough detections, filled from their neighbours.
-        swapped: (C, F) view-frames whose left/right labels were found swapped and repaired.
+        swapped: (C, F) view-frames whose left/right labels were found swapped (in any part) and repaired.
+        swapped_parts: (C, F, G) which parts (``fitting._start.SWAP_GROUPS``: upper body, legs) were repaired.
         rejected: (C, F) view-frames left out because their detections follow someone else.
         camera_names, fps, model_name, model_sha256: provenance.
         stats: :class:`FitStats`.
@@ -101,6 +108,9 @@ class FitResult:
     model_sha256: str
     stats: FitStats
     quality: FitQuality | None = None
+    robust_error_px: np.ndarray | None = None
+    disagreeing: np.ndarray | None = None
+    swapped_parts: np.ndarray | None = None
 
     @property
     def num_frames(self) -> int:
@@ -264,17 +274,25 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitCo
     landmarks[:, problem.landmarks(last)] = np.asarray(keypoints_3d)
     offsets_33 = np.full((NUM_BODY_LANDMARKS, 3), np.nan)
     offsets_33[problem.offset_landmarks] = offsets
-    error = reprojection_error(problem.cameras, np.asarray(keypoints_3d)[:, :NUM_BODY_LANDMARKS],
-                               problem.stacked[:, :, :NUM_BODY_LANDMARKS], problem.config.body_confidence_threshold)
-    quality = assess_fit(reprojection_error_px=error, body_size_px=detection_size_px(
-        problem.stacked[:, :, :NUM_BODY_LANDMARKS], problem.config.body_confidence_threshold), betas=np.asarray(betas),
-        joints=np.asarray(joints), interpolated=~problem.placed, camera_names=problem.cameras.names,
-        rejected=problem.rejected)
+    body_3d, body_2d = np.asarray(keypoints_3d)[:, :NUM_BODY_LANDMARKS], problem.stacked[:, :, :NUM_BODY_LANDMARKS]
+    threshold = problem.config.body_confidence_threshold
+    error = reprojection_error(problem.cameras, body_3d, body_2d, threshold)
+    limits = QualityLimits()
+    robust, disagreeing = detection_agreement(problem.cameras, body_3d, body_2d, threshold,
+                                              limits.disagree_scale * problem.config.robust_scale_px,
+                                              limits.disagree_share)
+    disagreeing &= ~problem.rejected  # those are already left out, and named as such
+    quality = assess_fit(reprojection_error_px=error, body_size_px=detection_size_px(body_2d, threshold),
+                         betas=np.asarray(betas), joints=np.asarray(joints), interpolated=~problem.placed,
+                         camera_names=problem.cameras.names, limits=limits, rejected=problem.rejected,
+                         disagreeing=disagreeing, shape=lambda: assess_shape(model, np.asarray(betas)))
     timings["total_s"] = time.perf_counter() - t_start
     return FitResult(
         params=params, betas=np.asarray(betas), joints=np.asarray(joints), landmarks=landmarks,
         landmark_offsets=offsets_33, reprojection_error_px=error,
-        interpolated=~problem.placed, swapped=problem.swapped, rejected=problem.rejected, camera_names=tuple(problem.cameras.names),
+        interpolated=~problem.placed, swapped=problem.swapped, rejected=problem.rejected,
+        camera_names=tuple(problem.cameras.names), robust_error_px=robust, disagreeing=disagreeing,
+        swapped_parts=problem.swapped_parts,
         fps=problem.fps, model_name=model.name, model_sha256=model.sha256,
         stats=FitStats(stages=tuple(stage_stats), timings=timings), quality=quality,
     )
@@ -302,3 +320,35 @@ def reprojection_error(cameras: Cameras, body_3d: np.ndarray, body_2d: np.ndarra
     count = seen.sum(-1)
     total = np.where(seen, error, 0.0).sum(-1)
     return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+AGREEMENT_LANDMARKS = np.arange(11, NUM_BODY_LANDMARKS)
+"""The body landmarks whose agreement with the fit is judged: shoulders to toes (the face points are the face's)."""
+
+
+def detection_agreement(cameras: Cameras, body_3d: np.ndarray, body_2d: np.ndarray, threshold: float,
+                        far_px: float, share: float) -> tuple[np.ndarray, np.ndarray]:
+    """How each view-frame's detections agree with the fit.
+
+    Args:
+        cameras: C cameras.
+        body_3d: (F, 33, 3) fitted body landmarks.
+        body_2d: (C, F, 33, 3) detections (after the swap repair), pixels and confidence.
+        threshold: confidence above which a detection counts.
+        far_px: distance beyond which the robust loss has let a detection go.
+        share: the share of a view-frame's confident landmarks that must be that far for it to disagree.
+    Returns:
+        (F, C) the median pixel error of the confident landmarks ``AGREEMENT_LANDMARKS`` (NaN where none), and
+        (C, F) bool, the view-frames that disagree.
+    """
+    projected, _ = project_np(cameras, body_3d[:, AGREEMENT_LANDMARKS])  # (F, C, L, 2)
+    detected = np.moveaxis(body_2d[:, :, AGREEMENT_LANDMARKS], 0, 1)  # (F, C, L, 3)
+    error = np.linalg.norm(projected - detected[..., :2], axis=-1)
+    seen = detected[..., 2] > threshold
+    count = seen.sum(-1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        median = np.nanmedian(np.where(seen, error, np.nan), axis=-1)
+    far = (seen & (error > far_px)).sum(-1)
+    disagree = (count >= 3) & (far >= share * np.maximum(count, 1))
+    return np.where(count > 0, median, np.nan), disagree.T

@@ -20,8 +20,8 @@ from smplx_jax.fitting._config import FitConfig
 from smplx_jax.fitting._posing import FrameConstants
 from smplx_jax.fitting._stages import Stage, StageFunction, fit_stages
 from smplx_jax.fitting._terms import Reprojection
-from smplx_jax.fitting._start import (detect_other_subject, detect_swaps, fit_shape_to_bones, place_globally, repair_swaps,
-                                     rest_landmarks_affine)
+from smplx_jax.fitting._start import (SWAP_GROUPS, detect_other_subject, detect_swaps, fit_shape_to_bones,
+                                     place_globally, repair_swaps, rest_landmarks_affine)
 from smplx_jax.fitting._variables import Layout
 from smplx_jax.landmarks import (KIND_NONE, KIND_POINT, MEDIAPIPE_FOR_IBUG_17_67, NUM_BODY_LANDMARKS, KeypointTable,
                                  attachment_joints,
@@ -94,7 +94,9 @@ class FitProblem:
     stacked: np.ndarray
     """(C, F, 553, 3) detections after the swap repair."""
     swapped: np.ndarray
-    """(C, F) view-frames found swapped and repaired."""
+    """(C, F) view-frames found swapped (in any part) and repaired."""
+    swapped_parts: np.ndarray
+    """(C, F, G) which parts (``fitting._start.SWAP_GROUPS``: upper body, legs) were found mirrored and repaired."""
     rejected: np.ndarray
     """(C, F) view-frames left out because they follow someone else (their detections weigh nothing)."""
     placed: np.ndarray
@@ -171,7 +173,10 @@ class FitProblem:
                            "l1": jnp.asarray(config.reg_l1_weight * scale[free], dtype)},
         }
         if stage.solve_shape:
-            weight = config.reg_l2_weight * config.shape_reg_scale / self.num_frames
+            # the betas' prior is paid in every frame, as the pose prior is: what pulls the shape away from it
+            # (where the detector puts a landmark against where the model map does) repeats in every frame, so more
+            # frames bring no new evidence about it (FitConfig.shape_reg_scale)
+            weight = config.reg_l2_weight * config.shape_reg_scale
             weights = np.full(self.model.num_betas, weight)
             if self.solve_offsets:  # the Gaussian prior of the offsets toward the model map, split over the frames
                 offset_weight = config.landmark_offset_prior_weight / config.landmark_offset_sigma_m**2
@@ -271,10 +276,11 @@ def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: F
     stacked = stack_parts(keypoints.parts())
     hands = PART_SLICES["left_hand"].start, PART_SLICES["right_hand"].stop
     parts = {name: stacked[:, :, PART_SLICES[name]] for name in ("body", "left_hand", "right_hand")}
-    swapped = (detect_swaps(cameras, parts["body"]) if config.swap_repair
-               else np.zeros((len(cameras.names), num_frames), bool))
+    swapped_parts = (detect_swaps(cameras, parts["body"]) if config.swap_repair
+                     else np.zeros((len(cameras.names), num_frames, len(SWAP_GROUPS)), bool))
+    swapped = np.asarray(swapped_parts.any(-1), bool)
     if swapped.any():
-        repaired = repair_swaps(parts, swapped)
+        repaired = repair_swaps(parts, swapped_parts)
         stacked = np.concatenate([repaired["body"], repaired["left_hand"], repaired["right_hand"],
                                   stacked[:, :, hands[1]:]], axis=2)
     rejected = (detect_other_subject(cameras, stacked[:, :, :NUM_BODY_LANDMARKS]) if config.reject_other_subject
@@ -309,7 +315,7 @@ def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: F
     return FitProblem(
         model=model, cameras=cameras, config=config, layout=layout,
         stages=fit_stages(config, part_runs(chosen), solve_shape), chosen=chosen,
-        stacked=np.nan_to_num(stacked), swapped=swapped, rejected=rejected, placed=placed, triangulation=tri, betas=betas,
+        stacked=np.nan_to_num(stacked), swapped=swapped, swapped_parts=swapped_parts, rejected=rejected, placed=placed, triangulation=tri, betas=betas,
         offset_landmarks=offset_landmarks, offset_joints=offset_joints, offsets=offsets, solve_offsets=solve_offsets,
         base=layout.pack(base, (num_frames,)), points_model=points_model, vertex_ids=vertex_ids,
         fps=float(keypoints.fps), timings=timings,

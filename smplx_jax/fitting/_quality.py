@@ -14,9 +14,15 @@ outputs and says so:
   on one pixel, a scale bug) is named.
 - **Body**: its height along the bones (`bone_height`: ankle, knee and hip, then pelvis up the spine to the head;
   about 0.86 of the standing height, whatever the pose) within a human range (a collapsed or exploded body); each
-  limb bone's share of it against people's (`LIMB_FRACTIONS`); and the largest |beta| (an extreme shape the prior
-  had to give in to; only "poor": the bundled open model's shape coefficients are not of unit variance, and a clean
-  fit of the real Pose2Sim sequence reaches 6.7).
+  limb bone's share of it against people's (`LIMB_FRACTIONS`).
+- **Shape**: the betas against the model's population (its shape coefficients have unit variance: a shape whose
+  |beta|^2 lies beyond the 99.9 % quantile of a chi-square with B degrees of freedom, or one coefficient beyond
+  `QualityLimits.beta_component_poor`, is outside it), with the chest, waist and hip girths and the stature of the
+  zero-pose body against the population's (`smplx_jax.model.assess_shape`) to say what is off.
+- **Detections against the fit**: the view-frames where a third or more of the confident body landmarks lie beyond
+  `QualityLimits.disagree_scale` robust scales from the fit (the robust loss has let them go: a detector that
+  mirrored part of the body, followed someone else or lost a limb), listed as stretches per view, whatever a median
+  over the frames says; a note while they are few, "poor" above `QualityLimits.disagree_poor` of a view's frames.
 - **Frames**: the fraction of frames interpolated because too few views saw the torso, and non-finite joints.
 
 Each check gives a `QualityWarning` with a code from `WARNING_CODES` and a severity, "poor" (usable with care) or
@@ -28,16 +34,19 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from typing import Callable
 
 import numpy as np
 
-from smplx_jax.model import tables
+from smplx_jax.model import ShapeAssessment, tables
 
 GOOD, POOR, UNUSABLE = "good", "poor", "unusable"
 VERDICTS = (GOOD, POOR, UNUSABLE)
 """Verdicts from best to worst."""
+NOTE = "note"
+"""The severity of a warning that does not change the verdict (what the fit already handled, worth knowing)."""
 WARNING_CODES = ("view_reprojection", "reprojection", "detections_collapsed", "view_unseen", "body_size",
-                 "proportions", "betas", "interpolated", "non_finite", "view_disagrees")
+                 "proportions", "betas", "interpolated", "non_finite", "view_disagrees", "detections_disagree")
 """The names of the checks (`QualityWarning.code`)."""
 
 _J = tables.JOINT_INDEX
@@ -79,8 +88,22 @@ class QualityLimits:
     limb_ratio: tuple[float, float] = (0.6, 1.67)
     """A limb bone (mean of both sides) over `bone_height`, divided by people's (`LIMB_FRACTIONS`), outside this
     range: proportions no person has (unusable). The bundled model at its mean shape: 0.82-1.04."""
-    betas_poor: float = 10.0
-    """Largest |beta| above this: an extreme body shape (poor; see the module docstring)."""
+    betas_quantile: float = 0.999
+    """A shape whose |beta|^2 exceeds this quantile of the population's (chi-square, B degrees of freedom: 29.6 for
+    10 betas, |beta| 5.4) lies outside the model's population (poor)."""
+    beta_component_poor: float = 4.0
+    """... as does one with a coefficient beyond this many standard deviations."""
+    girth_z_poor: float = 3.0
+    """A girth or the stature this many population standard deviations from the mean is named in that warning."""
+    disagree_scale: float = 3.0
+    """A detected body landmark farther from the fit than this many robust scales (`FitConfig.robust_scale_px`)
+    has been let go by the robust loss (Cauchy weight 0.1 or less) ..."""
+    disagree_share: float = 1.0 / 3.0
+    """... and a view-frame where this share of its confident body landmarks (11-32) are let go disagrees with the
+    fit. Measured on the shared real sequence (4 views): cam02 frames 10, 36-37, 60-65, 67-68 (its partly mirrored
+    stretch), cam03 81-89 (5 frames); no other view-frame reaches 0.28."""
+    disagree_poor: float = 0.25
+    """A view whose disagreeing frames exceed this fraction of its frames makes the fit poor (fewer: a note)."""
     interpolated_poor: float = 0.2
     """Fraction of frames interpolated (torso seen by fewer than two views) above which the fit is poor."""
     interpolated_unusable: float = 0.5
@@ -100,7 +123,7 @@ class QualityWarning:
     code: str
     """Which check (one of `WARNING_CODES`)."""
     severity: str
-    """"poor" or "unusable"."""
+    """"poor" or "unusable", or "note" (`NOTE`: no effect on the verdict)."""
     message: str
     """What was found, with the value, the limit and the likely cause."""
 
@@ -114,7 +137,8 @@ class FitQuality:
     warnings: tuple[QualityWarning, ...]
     measures: dict
     """What the checks measured: per view (by camera name) `reprojection_px`, `body_px`, `relative`; and
-    `bone_height_m`, `limb_ratios` (by limb), `max_abs_beta`, `interpolated_fraction`."""
+    `bone_height_m`, `limb_ratios` (by limb), `max_abs_beta`, `betas_norm`, `interpolated_fraction`, `shape`
+    (measured and mean measurements and z-scores, when the shape was flagged)."""
 
     @property
     def usable(self) -> bool:
@@ -123,8 +147,8 @@ class FitQuality:
     def __str__(self) -> str:
         """A short verdict for the terminal: one line, then one indented line per warning."""
         head = f"fit quality: {self.verdict}"
-        if not self.warnings:
-            return head + " (reprojection, detections, body size, shape and interpolated frames within limits)"
+        if not any(w.severity != NOTE for w in self.warnings):
+            head += " (reprojection, detections, body size, shape and interpolated frames within limits)"
         return "\n".join([head] + [f"  {w.severity}: {w.message}" for w in self.warnings])
 
     def to_json(self) -> str:
@@ -191,9 +215,31 @@ def limb_ratios(joints: np.ndarray) -> dict[str, float]:
     return ratios
 
 
+def chi_square_quantile(quantile: float, dof: int) -> float:
+    """The ``quantile`` of a chi-square distribution with ``dof`` degrees of freedom (Wilson-Hilferty; within 1 %
+    for dof >= 3 at the 99.9 % quantile)."""
+    from statistics import NormalDist
+
+    z = NormalDist().inv_cdf(quantile)
+    a = 2.0 / (9.0 * dof)
+    return float(dof * (1.0 - a + z * np.sqrt(a)) ** 3)
+
+
+def frame_runs_text(frames: np.ndarray) -> str:
+    """'10, 36-37, 60-65' for sorted frame numbers."""
+    frames = np.asarray(frames, int)
+    if not len(frames):
+        return ""
+    breaks = np.flatnonzero(np.diff(frames) > 1)
+    starts, stops = np.r_[frames[0], frames[breaks + 1]], np.r_[frames[breaks], frames[-1]]
+    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in zip(starts.tolist(), stops.tolist()))
+
+
 def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, betas: np.ndarray,
                joints: np.ndarray, interpolated: np.ndarray, camera_names, limits: QualityLimits = QualityLimits(),
-               rejected: np.ndarray | None = None) -> FitQuality:
+               rejected: np.ndarray | None = None, disagreeing: np.ndarray | None = None,
+               shape: ShapeAssessment | Callable[[], ShapeAssessment] | None = None,
+               frame_numbers: np.ndarray | None = None) -> FitQuality:
     """The quality gate's verdict on a fit's outputs (module docstring).
 
     Args:
@@ -205,6 +251,11 @@ def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, b
         camera_names: the C camera names.
         limits: the limits of every check.
         rejected: optional (C, F) bool, view-frames the fit left out because they disagree with the other views.
+        disagreeing: optional (C, F) bool, view-frames whose detections disagree with the fit
+            (`disagreeing_view_frames`).
+        shape: the betas' measurements against the population (`smplx_jax.model.assess_shape`), or a function that
+            makes them (called only when the betas are outside the population, to say how).
+        frame_numbers: (F,) the frames' numbers in the messages (default 0..F-1).
 
     Returns:
         :class:`FitQuality`.
@@ -284,9 +335,35 @@ def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, b
                  f"height (expected {limits.limb_ratio[0]:g}-{limits.limb_ratio[1]:g})")
     betas = np.asarray(betas, dtype=np.float64)
     max_beta = float(np.max(np.abs(betas))) if betas.size else 0.0
-    if max_beta > limits.betas_poor:
-        warn("betas", POOR, f"extreme body shape: |beta| up to {max_beta:.2f} (limit {limits.betas_poor:g}); the "
-             f"shape may have been pushed to fit inconsistent keypoints")
+    norm = float(np.linalg.norm(betas))
+    norm_limit = float(np.sqrt(chi_square_quantile(limits.betas_quantile, betas.size))) if betas.size else 0.0
+    shape_measures: dict = {}
+    if betas.size and (norm > norm_limit or max_beta > limits.beta_component_poor):
+        assessment = shape() if callable(shape) else shape
+        named = ""
+        if assessment is not None:
+            shape_measures = {"measured": dataclasses.asdict(assessment.measured),
+                              "mean": dataclasses.asdict(assessment.mean), "z": assessment.z_scores}
+            off = [f"{name[:-2]} {getattr(assessment.measured, name):.2f} m ({z:+.1f} sd from the population's "
+                   f"{getattr(assessment.mean, name):.2f} m)" for name, z in assessment.z_scores.items()
+                   if abs(z) >= limits.girth_z_poor]
+            named = ("; " + ", ".join(off)) if off else (f"; {assessment.measured}")
+        warn("betas", POOR, f"body shape outside the model's population: |beta| {norm:.1f} (99.9 % of the "
+             f"population within {norm_limit:.1f}), largest coefficient {max_beta:.1f} (limit "
+             f"{limits.beta_component_poor:g}){named}: the shape may have been pushed to fit where the detector "
+             f"puts its landmarks rather than the body")
+
+    if disagreeing is not None:
+        disagreeing = np.asarray(disagreeing, bool)
+        numbers = np.arange(disagreeing.shape[1]) if frame_numbers is None else np.asarray(frame_numbers)
+        for c, name in enumerate(names):
+            frames = np.flatnonzero(disagreeing[c])
+            if not len(frames):
+                continue
+            share = len(frames) / disagreeing.shape[1]
+            warn("detections_disagree", POOR if share > limits.disagree_poor else NOTE,
+                 f"camera {name!r} frames {frame_runs_text(numbers[frames])}: detections disagree with the fit "
+                 f"(partly mirrored, another person, or a limb lost?); down-weighted by the robust loss")
 
     # frames
     interpolated = np.asarray(interpolated, dtype=bool)
@@ -296,10 +373,11 @@ def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, b
         warn("interpolated", severity, f"{100 * fraction:.0f} % of the frames interpolated (torso seen by fewer than "
              f"two views; limits {100 * limits.interpolated_poor:g} / {100 * limits.interpolated_unusable:g} %)")
 
-    verdict = max((w.severity for w in warnings), key=VERDICTS.index, default=GOOD)
+    verdict = max((w.severity for w in warnings if w.severity != NOTE), key=VERDICTS.index, default=GOOD)
     measures = {
         "views": {name: {"reprojection_px": float(median_px[c]), "body_px": float(size[c]),
                          "relative": float(relative[c])} for c, name in enumerate(names)},
-        "bone_height_m": height, "limb_ratios": ratios, "max_abs_beta": max_beta, "interpolated_fraction": fraction,
+        "bone_height_m": height, "limb_ratios": ratios, "max_abs_beta": max_beta, "betas_norm": norm,
+        "interpolated_fraction": fraction, "shape": shape_measures,
     }
     return FitQuality(verdict=verdict, warnings=tuple(warnings), measures=measures)

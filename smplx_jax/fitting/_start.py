@@ -21,8 +21,20 @@ TORSO = np.array([11, 12, 23, 24])
 BONES = np.array([(11, 13), (13, 15), (12, 14), (14, 16), (23, 25), (25, 27), (24, 26), (26, 28), (11, 12),
                   (23, 24), (11, 23), (12, 24), (27, 29), (28, 30)])
 """Landmark pairs whose distances fix the body shape: arms, legs, shoulder and hip width, torso sides, heels."""
+SWAP_GROUPS = {"upper": np.arange(0, 23), "lower": np.arange(23, 33)}
+"""The parts whose left/right labels the detector mirrors on their own (MediaPipe can mirror the arms and leave the
+legs, or the reverse): the head and arms with the hand points (0-22; the hands' own landmarks follow them) and the
+legs (23-32). A whole-body swap is both. Each part's mirror keeps it inside the part (``BODY_SWAP``)."""
+SWAP_JUDGED = {"upper": np.arange(11, 23), "lower": np.arange(23, 33)}
+"""The landmarks each part is judged by: the face points (0-10) lie too close together for their mirror to stand
+out of the noise (judged alone they flagged the wrong views of the shared real sequence), so the upper part is
+judged by the shoulders and arms and its face points follow them."""
 SWAP_RATIO = 0.6
-"""A view-frame counts as swapped when the swapped labels reproject at most this fraction of the error."""
+"""A part of a view-frame counts as swapped when its mirrored labels reproject at most this fraction of the error."""
+SWAP_STRONG_RATIO = 0.3
+"""... and a swap shorter than ``SWAP_MIN_FRAMES`` is kept when the mirrored labels reproject at most this fraction
+(against references that the other views agree on): one-frame swaps are real (the shared real sequence has them in
+cam02, frames 65 and 81) and such evidence is not noise."""
 SWAP_MIN_ERROR = 0.03
 """... and the unswapped error exceeds this fraction of the subject's height in pixels (a real swap is large)."""
 SWAP_MIN_ERROR_TWO_VIEWS = 0.005
@@ -30,9 +42,13 @@ SWAP_MIN_ERROR_TWO_VIEWS = 0.005
 SWAP_GAP_FRAMES = 6
 """Unflagged frames this close to a flagged stretch join it when mirroring still lowers their error."""
 SWAP_MIN_FRAMES = 3
-"""Swaps come in stretches: shorter flagged runs are taken as noise."""
+"""Swaps come in stretches: shorter flagged runs are taken as noise unless their evidence is strong
+(``SWAP_STRONG_RATIO``)."""
 SWAP_ROUNDS = 2
 """Greedy rounds: the clearest swapped view of each frame is repaired first, then the others are judged again."""
+SWAP_MIN_SEEN = 6
+"""A part's error in a view-frame is judged on at least this many confident landmarks (fewer than half of the
+legs' 10 ... then half of the part's landmarks)."""
 
 
 def quiet_nanmedian(values: np.ndarray, axis: int) -> np.ndarray:
@@ -42,50 +58,91 @@ def quiet_nanmedian(values: np.ndarray, axis: int) -> np.ndarray:
         return np.nanmedian(values, axis=axis)
 
 
-def _view_error(camera: Cameras, points: np.ndarray, body: np.ndarray) -> np.ndarray:
-    """Median reprojection error (px) of one view's confident body landmarks per frame: (F,), NaN if < 6 seen."""
-    projected, _ = project_np(camera, np.nan_to_num(points))
-    error = np.linalg.norm(projected[:, 0] - body[..., :2], axis=-1)
-    seen = (body[..., 2] > 0.5) & np.all(np.isfinite(points), axis=-1)
+def part_mirror(part: np.ndarray) -> np.ndarray:
+    """(33,) the labelling with only ``part``'s landmarks mirrored (``BODY_SWAP`` inside the part, the rest kept)."""
+    mirror = np.arange(len(BODY_SWAP))
+    mirror[part] = BODY_SWAP[part]
+    return mirror
+
+
+def _view_error(camera: Cameras, points: np.ndarray, body: np.ndarray, part: np.ndarray | None = None) -> np.ndarray:
+    """Median reprojection error (px) of one view's confident body landmarks per frame (of ``part``'s landmarks
+    only, when given): (F,), NaN where too few are seen (``SWAP_MIN_SEEN``, at most half of the part)."""
+    judged = np.arange(body.shape[1]) if part is None else part
+    projected, _ = project_np(camera, np.nan_to_num(points[:, judged]))
+    error = np.linalg.norm(projected[:, 0] - body[:, judged, :2], axis=-1)
+    seen = (body[:, judged, 2] > 0.5) & np.all(np.isfinite(points[:, judged]), axis=-1)
     error = np.where(seen, error, np.nan)
-    return quiet_nanmedian(np.where(seen.sum(-1, keepdims=True) >= 6, error, np.nan), axis=-1)
+    enough = min(SWAP_MIN_SEEN, max(len(judged) // 2, 1))
+    return quiet_nanmedian(np.where(seen.sum(-1, keepdims=True) >= enough, error, np.nan), axis=-1)
 
 
-def _labelling_error(views: list[Cameras], references: np.ndarray, labels: np.ndarray, height: np.ndarray
-                     ) -> np.ndarray:
-    """(F,) how badly a labelling of the views agrees: the sum over views of each view's median error against the
-    triangulation of the others (as a fraction of the subject's height in it; views that see too little add 0)."""
+def _labelling_error(views: list[Cameras], references: np.ndarray, labels: np.ndarray, height: np.ndarray,
+                     part: np.ndarray | None = None) -> np.ndarray:
+    """(F,) how badly a labelling of the views agrees: the sum over views of each view's median error (of the part's
+    landmarks) against the triangulation of the others (as a fraction of the subject's height in it; views that see
+    too little add 0)."""
     total = np.zeros(labels.shape[1])
     for view, camera in enumerate(views):
         with np.errstate(divide="ignore", invalid="ignore"):  # a collapsed view has no height
-            error = _view_error(camera, references[view], labels[view]) / height[view]
+            error = _view_error(camera, references[view], labels[view], part) / height[view]
         total += np.where(np.isfinite(error), error, 0.0)
     return total
 
 
 def detect_swaps(cameras: Cameras, body: np.ndarray) -> np.ndarray:
-    """Find view-frames whose body left/right labels are swapped.
+    """Find the view-frames whose body left/right labels are mirrored, part by part (``SWAP_GROUPS``).
 
-    With three or more views, each view is compared with the triangulation of the other views: when mirroring its
-    labels cuts its reprojection error well below the original one, and the original error is large for the
-    subject's size, it is a candidate. Greedily, frame by frame, the clearest candidate is repaired first and the
-    others are judged again (a swapped view corrupts the reference that the other views are judged by). With two
-    views, see :func:`_detect_swaps_two_views`. Decisions are then cleaned over time: short gaps are filled where
-    mirroring still helps, runs shorter than ``SWAP_MIN_FRAMES`` dropped.
+    With three or more views, each part of each view is compared with the triangulation of the other views
+    (:func:`detect_part_swaps`); the upper body first, then the legs judged with it repaired. With two views the
+    whole body is judged at once (:func:`_detect_swaps_two_views`; both parts get its flags).
 
     Args:
         cameras: C cameras.
         body: (C, F, 33, 3) body keypoints.
     Returns:
-        (C, F) bool.
+        (C, F, G) bool, G = len(SWAP_GROUPS) in its order: which parts to mirror in which view-frames.
     """
     num_cameras, num_frames = body.shape[:2]
-    swapped = np.zeros((num_cameras, num_frames), bool)
+    swapped = np.zeros((num_cameras, num_frames, len(SWAP_GROUPS)), bool)
     if num_cameras < 2:
         return swapped
     height = _pixel_height(body)
     if num_cameras == 2:
-        return _detect_swaps_two_views(cameras, body, height)
+        return np.repeat(_detect_swaps_two_views(cameras, body, height)[..., None], len(SWAP_GROUPS), axis=-1)
+    current = np.asarray(body, np.float64).copy()
+    for g, (name, part) in enumerate(SWAP_GROUPS.items()):
+        swapped[..., g] = detect_part_swaps(cameras, current, part, SWAP_JUDGED[name], height)
+        mirror = part_mirror(part)
+        current = np.where(swapped[..., g][:, :, None, None], current[:, :, mirror], current)
+    return swapped
+
+
+def detect_part_swaps(cameras: Cameras, body: np.ndarray, part: np.ndarray, judged: np.ndarray, height: np.ndarray
+                      ) -> np.ndarray:
+    """Find view-frames whose labels of one part (landmark indices ``part``) are mirrored, with three or more views.
+
+    Each view is compared with the triangulation of the other views: when mirroring its part's labels cuts the
+    part's reprojection error well below the original one, and the original error is large for the subject's size,
+    it is a candidate. Greedily, frame by frame, the candidate that makes all views agree best is repaired first and
+    the others are judged again (a swapped view corrupts the reference that the other views are judged by). A
+    labelling and its mirror image fit equally well, so of the two the one that flags fewer views is kept (on a tie,
+    the one whose part faces forward, :func:`chirality`). Decisions are then cleaned over time: short gaps are filled
+    where mirroring still helps, runs shorter than ``SWAP_MIN_FRAMES`` dropped unless their evidence is strong
+    (``SWAP_STRONG_RATIO``).
+
+    Args:
+        cameras: C >= 3 cameras.
+        body: (C, F, 33, 3) body keypoints.
+        part: indices of the part's landmarks, mirrored together (one of ``SWAP_GROUPS``).
+        judged: the landmarks its mirror is judged by (``SWAP_JUDGED``).
+        height: (C, F) the subject's height in pixels (:func:`_pixel_height`).
+    Returns:
+        (C, F) bool.
+    """
+    num_cameras, num_frames = body.shape[:2]
+    swapped = np.zeros((num_cameras, num_frames), bool)
+    mirror = part_mirror(part)
     current = body.copy()
     views = [cameras.select([name]) for name in cameras.names]
     # Frames are judged independently, so each round looks only at the frames the previous one repaired (the others
@@ -95,11 +152,11 @@ def detect_swaps(cameras: Cameras, body: np.ndarray) -> np.ndarray:
         # each view is judged against the other views only (a swapped view would pull its own reference to itself)
         labels, scale = current[:, active], height[:, active]
         references = triangulate_leave_one_out(cameras, labels, min_confidence=0.5)
-        score = _labelling_error(views, references, labels, scale)
+        score = _labelling_error(views, references, labels, scale, judged)
         gain, best = np.zeros(len(active)), np.full(len(active), -1)
         for view in range(num_cameras):
-            plain = _view_error(views[view], references[view], labels[view])
-            mirrored = _view_error(views[view], references[view], labels[view][:, BODY_SWAP])
+            plain = _view_error(views[view], references[view], labels[view], judged)
+            mirrored = _view_error(views[view], references[view], labels[view][:, mirror], judged)
             candidate = np.flatnonzero((mirrored < SWAP_RATIO * plain) & (plain > SWAP_MIN_ERROR * scale[view])
                                        & ~swapped[view, active])
             if not len(candidate):
@@ -107,10 +164,15 @@ def detect_swaps(cameras: Cameras, body: np.ndarray) -> np.ndarray:
             # of the candidates of a frame, repair the one that makes all views agree best (the clearest by its own
             # ratio can be a view judged against references that another swapped view spoils)
             trial = labels[:, candidate]
-            trial[view] = trial[view][:, BODY_SWAP]
+            trial[view] = trial[view][:, mirror]
             trial_score = _labelling_error(views, triangulate_leave_one_out(cameras, trial, min_confidence=0.5),
-                                           trial, scale[:, candidate])
-            better = score[candidate] - trial_score > gain[candidate]
+                                           trial, scale[:, candidate], judged)
+            # a repair must leave the part facing forward: with three views, mirroring the wrong one of two can
+            # make them agree as well as the right one (the shared real sequence's legs, cam02 against cam04)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                backward = chirality(triangulate(cameras, trial, min_confidence=0.5).points, judged) < 0
+            better = (score[candidate] - trial_score > gain[candidate]) & ~backward
             gain[candidate[better]] = (score[candidate] - trial_score)[better]
             best[candidate[better]] = view
         repaired = np.flatnonzero(best >= 0)
@@ -118,36 +180,35 @@ def detect_swaps(cameras: Cameras, body: np.ndarray) -> np.ndarray:
             break
         frames = active[repaired]
         swapped[best[repaired], frames] = True
-        current[best[repaired], frames] = current[best[repaired], frames][:, BODY_SWAP]
+        current[best[repaired], frames] = current[best[repaired], frames][:, mirror]
         active = frames
-    # A labelling and its mirror image fit the views equally well (flags on views A and B = a flag on view C, body
-    # mirrored): keep the one that flags fewer of the views that see the body; on a tie, the one whose body faces
-    # forward (:func:`chirality`)
-    seeing = (body[..., 2] > 0.5).sum(-1) >= 6  # (C, F)
+    # A labelling and its mirror image fit the views equally well (flags on views A and B = a flag on view C, part
+    # mirrored): keep the one that flags fewer of the views that see the part; on a tie, the one that faces forward
+    seeing = (body[:, :, judged, 2] > 0.5).sum(-1) >= min(SWAP_MIN_SEEN, len(judged) // 2)  # (C, F)
     flagged, seen = swapped.sum(0), seeing.sum(0)
     flip = 2 * flagged > seen
     tie = np.flatnonzero((2 * flagged == seen) & (flagged > 0))
     if len(tie):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            front = chirality(triangulate(cameras, current[:, tie], min_confidence=0.5).points)
+            front = chirality(triangulate(cameras, current[:, tie], min_confidence=0.5).points, part)
         flip[tie[front < 0]] = True
     swapped[:, flip] = ~swapped[:, flip] & seeing[:, flip]
-    current = np.where(swapped[:, :, None, None], body[:, :, BODY_SWAP], body)
+    current = np.where(swapped[:, :, None, None], body[:, :, mirror], body)
     # Judge every view-frame once more against references built with all repairs made: a stretch swapped in one view
     # spoils the references of the others, so a flag raised (or a gap filled) against those is not evidence. A flag
     # stays where the repaired labels still fit better than the detector's; gaps are filled, within a stretch, where
-    # mirroring still helps; isolated flags are dropped.
+    # mirroring still helps; short runs are dropped unless the evidence is strong.
     references = triangulate_leave_one_out(cameras, current, min_confidence=0.5)
     for view in range(num_cameras):
-        camera = cameras.select([cameras.names[view]])
         detected = body[view]
-        as_detected = _view_error(camera, references[view], detected)
-        mirrored = _view_error(camera, references[view], detected[:, BODY_SWAP])
+        as_detected = _view_error(views[view], references[view], detected, judged)
+        mirrored = _view_error(views[view], references[view], detected[:, mirror], judged)
         helps = mirrored < as_detected
         kept = swapped[view] & helps
         filled = _fill_gaps(kept, helps, SWAP_GAP_FRAMES)
-        swapped[view] = _drop_short_runs(filled, SWAP_MIN_FRAMES)
+        strong = filled & (mirrored < SWAP_STRONG_RATIO * as_detected) & (as_detected > SWAP_MIN_ERROR * height[view])
+        swapped[view] = _drop_short_runs(filled, SWAP_MIN_FRAMES, keep=strong)
     return swapped
 
 
@@ -252,22 +313,30 @@ def _pixel_height(body: np.ndarray) -> np.ndarray:
                     np.inf)
 
 
-def chirality(points: np.ndarray) -> np.ndarray:
+def chirality(points: np.ndarray, part: np.ndarray | None = None) -> np.ndarray:
     """(F,) how far the nose and toes lie in front of the torso (metres), for 3D body landmarks (F, 33, 3).
 
     Front is left x up, with left from the right to the left shoulder and hip and up from the hips to the
     shoulders: positive when the labels are the right way round, negative when left and right are exchanged (a
-    mirrored body puts its face behind itself). NaN where the torso or both cues are missing.
+    mirrored body puts its face behind itself). With ``part`` (one of ``SWAP_GROUPS``) only that part's labels are
+    judged: left from its shoulders (upper) or hips (lower), and its own cue (the nose, or the toes). NaN where
+    the torso or the cues are missing.
     """
-    left = points[:, [11, 23]].mean(1) - points[:, [12, 24]].mean(1)
+    upper = part is None or 11 in part
+    lower = part is None or 31 in part
+    sides = ([11] if upper else []) + ([23] if lower else [])
+    left = points[:, sides].mean(1) - points[:, [s + 1 for s in sides]].mean(1)
     up = points[:, [11, 12]].mean(1) - points[:, [23, 24]].mean(1)
     front = np.cross(left, up)
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         front = front / np.linalg.norm(front, axis=-1, keepdims=True)
-        nose = np.einsum("fi,fi->f", points[:, 0] - points[:, [11, 12]].mean(1), front)
-        toes = np.einsum("fsi,fi->fs", points[:, [31, 32]] - points[:, [29, 30]], front)
-        return np.nanmean(np.concatenate([nose[:, None], toes], axis=1), axis=1)
+        cues = []
+        if upper:
+            cues.append(np.einsum("fi,fi->f", points[:, 0] - points[:, [11, 12]].mean(1), front)[:, None])
+        if lower:
+            cues.append(np.einsum("fsi,fi->fs", points[:, [31, 32]] - points[:, [29, 30]], front))
+        return np.nanmean(np.concatenate(cues, axis=1), axis=1)
 
 
 def _detect_swaps_two_views(cameras: Cameras, body: np.ndarray, height: np.ndarray) -> np.ndarray:
@@ -321,21 +390,32 @@ def _fill_gaps(flags: np.ndarray, allowed: np.ndarray, length: int) -> np.ndarra
     return flags | (allowed & (distance <= length))
 
 
-def _drop_short_runs(flags: np.ndarray, length: int) -> np.ndarray:
-    """Unset the stretches of flagged frames shorter than ``length``."""
+def _drop_short_runs(flags: np.ndarray, length: int, keep: np.ndarray | None = None) -> np.ndarray:
+    """Unset the stretches of flagged frames shorter than ``length`` (those with a ``keep`` frame stay)."""
     out = flags.copy()
     for start, stop in _runs(flags):
-        if stop - start < length:
+        if stop - start < length and not (keep is not None and keep[start:stop].any()):
             out[start:stop] = False
     return out
 
 
 def repair_swaps(parts: dict[str, np.ndarray], swapped: np.ndarray) -> dict[str, np.ndarray]:
-    """Undo the swaps: mirror body labels and exchange the hands in the flagged view-frames."""
-    flag = swapped[:, :, None, None]
-    body = np.where(flag, parts["body"][:, :, BODY_SWAP], parts["body"])
-    left = np.where(flag, parts["right_hand"], parts["left_hand"])
-    right = np.where(flag, parts["left_hand"], parts["right_hand"])
+    """Undo the swaps: mirror each flagged part's body labels, and exchange the hands where the upper body (which
+    carries the wrists they are told apart by) was mirrored.
+
+    Args:
+        parts: "body" (C, F, 33, 3), "left_hand" and "right_hand" (C, F, 21, 3), and any others (kept).
+        swapped: (C, F, G) per part of ``SWAP_GROUPS`` (:func:`detect_swaps`), or (C, F): the whole body.
+    """
+    swapped = np.asarray(swapped, bool)
+    if swapped.ndim == 2:
+        swapped = np.repeat(swapped[..., None], len(SWAP_GROUPS), axis=-1)
+    body = parts["body"]
+    for g, part in enumerate(SWAP_GROUPS.values()):
+        body = np.where(swapped[..., g][:, :, None, None], body[:, :, part_mirror(part)], body)
+    hands = swapped[..., list(SWAP_GROUPS).index("upper")][:, :, None, None]
+    left = np.where(hands, parts["right_hand"], parts["left_hand"])
+    right = np.where(hands, parts["left_hand"], parts["right_hand"])
     return {**parts, "body": body, "left_hand": left, "right_hand": right}
 
 
@@ -376,16 +456,23 @@ def rest_landmarks_affine(points_model: PointModel, table: KeypointTable) -> tup
 
 BONE_ITERATIONS = 30
 """Gauss-Newton iterations of the bone-length fit (10 unknowns; converged long before)."""
+BONE_SIGMA_M = 0.03
+"""Spread of a detected bone's median length about the model's (metres): the detector's landmarks sit a few
+centimetres from the model map's in a way that repeats in every frame, so the median length carries that gap. With
+1 cm (the earlier weight) the shared real sequence started at |beta| 3.1 (waist 0.97 m on a slim man); with 3 cm at
+1.1 (waist 0.86 m), the stature unchanged."""
 
 
-def fit_shape_to_bones(rest: tuple[np.ndarray, np.ndarray], points: np.ndarray, *, reg: float = 1e-4) -> np.ndarray:
-    """Betas whose rest-pose bone lengths match the median triangulated ones (Gauss-Newton in NumPy).
+def fit_shape_to_bones(rest: tuple[np.ndarray, np.ndarray], points: np.ndarray, *,
+                       reg: float = BONE_SIGMA_M**2) -> np.ndarray:
+    """Betas whose rest-pose bone lengths match the median triangulated ones (Gauss-Newton in NumPy), under the
+    population prior: minimises sum over bones (length - median)^2 / sigma^2 + |betas|^2.
 
     Args:
         rest: (A (33, 3), D (33, 3, B)) the body landmarks in the zero pose, affine in the betas
             (:func:`rest_landmarks_affine`).
         points: (F, 33, 3) triangulated body landmarks, NaN where missing.
-        reg: weight of |betas|^2 (metres^2 per unit^2).
+        reg: sigma^2, the weight of |betas|^2 (metres^2 per unit^2; ``BONE_SIGMA_M`` squared).
     Returns:
         (B,) betas.
     """

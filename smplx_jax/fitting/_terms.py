@@ -184,8 +184,9 @@ class PosePrior(Term):
 
 
 class ShapePrior(Term):
-    """L2 on the shared betas, split evenly over the frames: rows sqrt(weight / F) s, ``constants = {"weight": (S,)}``
-    already divided by F."""
+    """L2 on the shared variables, in every frame: rows sqrt(weight) s, ``constants = {"weight": (S,)}`` (the betas'
+    weight is per frame, so their prior does not fade with the sequence's length; the landmark offsets' prior is
+    for the whole sequence, already divided by F)."""
 
     def residual(self, frame, data, constants, shared):
         return jnp.sqrt(constants["weight"]) * frame.shared

@@ -17,13 +17,22 @@ from smplx_jax.model._lbs import (
     pose_points,
     select_points,
 )
+from smplx_jax.model._measure import (MEASUREMENTS, BodyMeasurements, ShapeAssessment, assess_shape,
+                                      body_measurements, girth_sensitivity, shaped_rest)
 from smplx_jax.model._model import GENDERS, SMPLXModel, bundled_model_path, check_gender, load_model
 from smplx_jax.model._params import FIELDS, BodyParams
 from smplx_jax.model._rotation import matrix_to_axis_angle, rodrigues
 
 __all__ = [
     "ancestors_inclusive",
+    "assess_shape",
+    "body_measurements",
+    "BodyMeasurements",
     "FIELDS",
+    "girth_sensitivity",
+    "MEASUREMENTS",
+    "ShapeAssessment",
+    "shaped_rest",
     "BodyOutput",
     "BodyParams",
     "GENDERS",

@@ -59,11 +59,13 @@ def _png(plt, figure) -> bytes:
 
 def plot_fit_report(errors: np.ndarray, names: Sequence[str], *, frame_numbers: np.ndarray | None = None,
                     swapped: np.ndarray | None = None, interpolated: np.ndarray | None = None,
-                    betas: np.ndarray | None = None, stages: Sequence[StageCost] = (), title: str = "") -> bytes:
+                    betas: np.ndarray | None = None, stages: Sequence[StageCost] = (), title: str = "",
+                    disagreeing: np.ndarray | None = None, error_kind: str = "mean") -> bytes:
     """The report as PNG bytes.
 
     Args:
-        errors: (F, C) mean reprojection error per frame and view, pixels (NaN: the view saw nothing).
+        errors: (F, C) reprojection error per frame and view, pixels (NaN: the view saw nothing): the median of the
+            confident body landmarks (what the robust fit answers to; ``error_kind="median"``) or their mean.
         names: (C,) view names.
         frame_numbers: (F,) video frame of each fit frame (default 0..F-1).
         swapped: optional (C, F) bool, view-frames whose left/right labels were repaired (marked on that view).
@@ -71,6 +73,8 @@ def plot_fit_report(errors: np.ndarray, names: Sequence[str], *, frame_numbers: 
         betas: optional (B,) the fitted body shape; drawn against its prior, the standard normal (bands at 1 and 2).
         stages: the solver stages, for a panel of the cost before and after each (none: no panel).
         title: a line above the panels.
+        disagreeing: optional (C, F) bool, view-frames whose detections disagree with the fit (crosses).
+        error_kind: "median" or "mean", what ``errors`` is (axis label).
     """
     plt = _pyplot()
     errors = np.asarray(errors, np.float64)
@@ -97,10 +101,16 @@ def plot_fit_report(errors: np.ndarray, names: Sequence[str], *, frame_numbers: 
             marks = np.flatnonzero(np.asarray(swapped, bool)[c])
             if marks.size:
                 ax.plot(x[marks], errors[marks, c], "o", ms=3.5, mfc="none", color=SWAP_COLOR)
+        if disagreeing is not None:
+            marks = np.flatnonzero(np.asarray(disagreeing, bool)[c])
+            if marks.size:
+                ax.plot(x[marks], errors[marks, c], "x", ms=4.5, color=line.get_color())
     if swapped is not None and np.any(swapped):
         ax.plot([], [], "o", ms=3.5, mfc="none", color=SWAP_COLOR, label="left/right swap repaired")
+    if disagreeing is not None and np.any(disagreeing):
+        ax.plot([], [], "x", ms=4.5, color="0.3", label="detections disagree with the fit")
     ax.set_xlabel("video frame")
-    ax.set_ylabel("mean reprojection error, px")
+    ax.set_ylabel(f"{error_kind} reprojection error, px")
     ax.set_title("reprojection error per view")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
