@@ -1,6 +1,7 @@
 """Truth measured through the real detector: render known bodies, detect them with MediaPipe, fit, compare.
 
-Each body is a shape of the bundled open model chosen by its stature and waist girth (the smallest betas, in the
+Each body is a shape of the bundled open model of its sex (``load_model(gender=...)`` where the male and female
+files load, else the neutral model; ``--gender``) chosen by its stature and waist girth (the smallest betas, in the
 unit-variance PCA, whose zero-pose mesh has them: the most probable body of the population with those
 measurements), moved by the synthetic motion generator (``smplx_jax.evaluation.synthetic_motion``, the demo's),
 and rendered with the project's rasteriser (``smplx_jax.viz.render_mesh``: z-buffer, Lambert shading, per-vertex
@@ -21,7 +22,10 @@ Figures per body:
 - stature and waist of both zero-pose meshes (``body_measurements``).
 
     python benchmarks/rendered_truth.py [--quick] [--bodies average tall ...] [--frames 30] [--views 4]
+                                        [--gender auto|neutral|male|female] [--work DIR] [--cache]
                                         [--sheet docs/rendered_truth.png] [--out benchmarks/results/rendered_truth.json]
+
+About 7.5 minutes for the seven bodies on a loaded 2-core machine (load average 7-9), of which detection is half.
 """
 
 from __future__ import annotations
