@@ -3,7 +3,11 @@ own forward kinematics (scipy's Euler angles) against fit.npz's joints; TRC as P
 the fifth the column header) against the joints and landmarks; the GLB by an independent glTF evaluator (morph
 targets, then skinning) against the forward pass; and the `smplx-jax export` command."""
 
+import ast
+import importlib.util
 import json
+import subprocess
+import sys
 
 import jax.numpy as jnp
 import numpy as np
@@ -258,6 +262,7 @@ def test_glb_morph_targets_root_mesh_and_frame_rate(fitted, model, tmp_path):
     children = {c for node in nodes for c in node.get("children", [])}
     assert not set(roots) & children and len(children) == len(nodes) - len(roots)  # a forest, each node once
     assert document["asset"]["extras"]["fps"] == FPS and document["animations"][0]["extras"]["fps"] == FPS
+    assert document["scenes"][0]["extras"] == {"fps": FPS, "num_frames": NUM_FRAMES}  # Blender: scene properties
     assert document["animations"][0]["extras"]["num_frames"] == NUM_FRAMES
     mesh = document["meshes"][0]
     assert len(mesh["primitives"][0]["targets"]) == 10 and mesh["extras"]["targetNames"][0] == "expression_0"
@@ -269,6 +274,40 @@ def test_glb_morph_targets_root_mesh_and_frame_rate(fitted, model, tmp_path):
         vertices = evaluate_glb(document, accessor, frame) @ Z_TO_Y  # glTF Y-up back to Z-up
         error = np.abs(vertices - np.asarray(output.vertices[frame])).max()
         assert error <= GLB_TOL_M, f"frame {frame}: GLB vertices {error * 1000:.3f} mm from the forward pass"
+
+
+BLENDER_IMPORT = """
+import sys, bpy
+bpy.ops.wm.read_factory_settings(use_empty=True)
+if sys.argv[2] != "default":
+    bpy.context.scene.render.fps = int(sys.argv[2])
+bpy.ops.import_scene.gltf(filepath=sys.argv[1])
+print("RESULT", repr(([list(action.frame_range) for action in bpy.data.actions], bpy.context.scene.get("fps"))))
+"""
+"""Blender's glTF import of argv[1] at the factory frame rate (24) or at argv[2]: each action's frame range and the
+scene's `fps` custom property (from the glTF scene's extras)."""
+
+
+def _blender_import(glb, fps: str) -> tuple[list[list[float]], float]:
+    done = subprocess.run([sys.executable, "-c", BLENDER_IMPORT, str(glb), fps], capture_output=True, text=True,
+                          timeout=120)
+    line = next((line for line in done.stdout.splitlines() if line.startswith("RESULT ")), None)
+    assert done.returncode == 0 and line, done.stdout[-2000:] + done.stderr[-2000:]
+    ranges, scene_fps = ast.literal_eval(line[len("RESULT "):])
+    return ranges, scene_fps
+
+
+@pytest.mark.skipif(importlib.util.find_spec("bpy") is None, reason="bpy (Blender as a module, 370 MB) not installed")
+def test_blender_imports_the_glb_on_the_fit_s_frames_at_the_fit_s_frame_rate(fitted, model, tmp_path):
+    """Blender reads no frame rate from a glTF (keys at time x scene fps): at its default 24 fps the fit's frames
+    land on frame x 24 / FPS; with the scene's Frame Rate set to the fit's, as docs/formats.md says, on 0 .. F-1."""
+    _, fit, _ = fitted
+    save_fit_glb(tmp_path / "fit.glb", fit, model)
+    ranges, scene_fps = _blender_import(tmp_path / "fit.glb", "default")
+    assert scene_fps == FPS and ranges, ranges
+    np.testing.assert_allclose(ranges, [[0, (NUM_FRAMES - 1) * 24 / FPS]] * len(ranges), atol=1e-4)
+    ranges, _ = _blender_import(tmp_path / "fit.glb", str(int(FPS)))
+    np.testing.assert_allclose(ranges, [[0, NUM_FRAMES - 1]] * len(ranges), atol=1e-4)
 
 
 # --- the command ---------------------------------------------------------------------------------------------------

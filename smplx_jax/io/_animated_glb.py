@@ -10,7 +10,11 @@ except for the pose-corrective blend shapes (which glTF cannot express: a few mi
 and the weights beyond the 8 largest per vertex. Optional morph targets (the expression directions) are applied
 before skinning, as SMPL-X's blend shapes are, and animated per frame by a `weights` channel on the mesh node (their
 names in the mesh's `extras.targetNames`, which Blender reads as shape-key names). The frame rate and frame count are
-recorded in `asset.extras` and the animation's `extras` (`fps`, `num_frames`); the animation's times are frame / fps.
+recorded in `asset.extras`, the scene's and the animation's `extras` (`fps`, `num_frames`); the animation's times are
+frame / fps seconds, as glTF defines them. Blender's importer (glTF-Blender-IO, `blender/imp/animation_node.py`) reads
+no frame rate from the file: it puts a key at time t on frame t × the scene's frame rate (24 by default, so a 60 fps
+fit's 100 frames span 0-39.6); set the scene's Frame Rate to the fit's fps before importing and keys land on frames
+0 .. F-1 (checked with bpy 5.0.1). Blender imports the scene's `extras` as custom properties of its scene (`fps`).
 `asset.extras` also carries the caller's `metadata` (a fit's body model: `model_name`, `model_sha256`, `gender`).
 """
 
@@ -178,7 +182,7 @@ def save_animated_glb(path, *, rest_vertices, faces, rest_joints, parents, weigh
 
     document = {
         "asset": {"version": "2.0", "generator": "smplx-jax", "extras": {**(metadata or {}), **timing}},
-        "scene": 0, "scenes": [{"nodes": [0, 1]}], "nodes": nodes,
+        "scene": 0, "scenes": [{"nodes": [0, 1], "extras": timing}], "nodes": nodes,
         "meshes": [mesh],
         "skins": [{"joints": list(range(first_joint_node, first_joint_node + num_joints)),
                    "inverseBindMatrices": inverse_bind_accessor, "skeleton": first_joint_node}],
