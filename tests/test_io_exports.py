@@ -276,6 +276,53 @@ def test_glb_morph_targets_root_mesh_and_frame_rate(fitted, model, tmp_path):
         assert error <= GLB_TOL_M, f"frame {frame}: GLB vertices {error * 1000:.3f} mm from the forward pass"
 
 
+AMASS_SMPLX_TOL_M = 1e-5  # float64 on both sides; the fit's joints are float64 forward-pass joints
+
+
+def _smplx_joints_of_amass(amass: dict, model_path, *, flat_hand_mean: bool) -> np.ndarray:
+    """The 127 joints that the reference `smplx` package gives for an amass.npz, with docs/open_model.md's recipe."""
+    torch = pytest.importorskip("torch")
+    smplx = pytest.importorskip("smplx")
+    from smplx.vertex_joint_selector import VertexJointSelector
+
+    frames, num_betas = len(amass["trans"]), int(amass["num_betas"])
+    body = smplx.SMPLX(str(model_path), num_betas=num_betas, num_expression_coeffs=amass["expression"].shape[1],
+                       use_pca=False, flat_hand_mean=flat_hand_mean, batch_size=frames, dtype=torch.float64)
+    with np.load(model_path) as f:
+        body.vertex_joint_selector = VertexJointSelector(
+            vertex_ids=dict(zip(f["extra_vertex_names"].tolist(), f["extra_vertex_ids"].tolist())))
+    inputs = {"betas": np.broadcast_to(amass["betas"], (frames, num_betas)), "expression": amass["expression"],
+              "transl": amass["trans"], "global_orient": amass["root_orient"], "body_pose": amass["pose_body"],
+              "jaw_pose": amass["pose_jaw"], "leye_pose": amass["pose_eye"][:, :3],
+              "reye_pose": amass["pose_eye"][:, 3:], "left_hand_pose": amass["pose_hand"][:, :45],
+              "right_hand_pose": amass["pose_hand"][:, 45:]}
+    with torch.no_grad():
+        return body(**{k: torch.tensor(np.ascontiguousarray(v)) for k, v in inputs.items()}).joints.numpy()
+
+
+def test_amass_npz_in_smplx_needs_flat_hand_mean(fitted, model, tmp_path):
+    """amass.npz (written as `fit` writes it) holds absolute hand rotations: in `smplx` with flat_hand_mean=True, as
+    docs/open_model.md says, every joint lands on the fit's; with flat_hand_mean=False the fingers are centimetres
+    off (the hand mean added twice)."""
+    from smplx_jax.io import save_amass
+    from smplx_jax.model import bundled_model_path
+
+    _, fit, _ = fitted
+    assert not model.flat_hand_mean and np.abs(np.asarray(model.hand_mean_left)).max() > 0.1
+    save_amass(tmp_path / "amass.npz", params=fit["params"], gender=model.gender, fps=FPS,
+               hand_mean_left=np.asarray(model.hand_mean_left), hand_mean_right=np.asarray(model.hand_mean_right))
+    with np.load(tmp_path / "amass.npz") as f:
+        amass = {key: f[key] for key in f.files}
+    expected = np.asarray(fit["joints"])
+    right = _smplx_joints_of_amass(amass, bundled_model_path(), flat_hand_mean=True)
+    error = np.abs(right - expected).max()
+    assert error <= AMASS_SMPLX_TOL_M, f"flat_hand_mean=True: joints {error:.3g} m from the fit's"
+    wrong = _smplx_joints_of_amass(amass, bundled_model_path(), flat_hand_mean=False)
+    fingers = np.linalg.norm(wrong - expected, axis=-1)[:, 25:55]  # the 30 finger joints
+    assert fingers.max() > 0.01, f"flat_hand_mean=False: fingers only {fingers.max():.3g} m off"
+    assert np.abs(wrong[:, :22] - expected[:, :22]).max() <= AMASS_SMPLX_TOL_M  # body joints: the hands do not move them
+
+
 BLENDER_IMPORT = """
 import sys, bpy
 bpy.ops.wm.read_factory_settings(use_empty=True)
