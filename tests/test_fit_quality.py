@@ -113,3 +113,58 @@ def test_halved_image_size_is_unusable(model, synthetic):
     quality = run_fit(model, cameras, keypoints).quality
     print(quality)
     assert quality.verdict == "unusable" and "reprojection" in codes(quality), str(quality)
+
+
+BYSTANDER_VIEWS, BYSTANDER_VIEW, BYSTANDER_FROM = 4, 3, 3
+"""Of four views, the one whose detector follows someone else from this frame on (9 of the 12 frames: a bystander
+walks in)."""
+
+
+@pytest.fixture(scope="module")
+def four_views(model):
+    with jax.enable_x64(False):
+        sequence = synthetic_sequence(model, num_cameras=BYSTANDER_VIEWS, num_frames=NUM_FRAMES, noise_px=1.0,
+                                      outlier_rate=0.0, swap_view=None, seed=0)
+    return sequence.cameras, sequence.keypoints
+
+
+def follow_bystander(model, keypoints, cameras):
+    """Keypoints where BYSTANDER_VIEW's body detections are of another person (another motion, 1.3 m away) from
+    BYSTANDER_FROM on, and its hands and face lost there."""
+    from smplx_jax.cameras import project_np
+
+    with jax.enable_x64(False):
+        other = synthetic_sequence(model, num_cameras=BYSTANDER_VIEWS, num_frames=NUM_FRAMES, seed=7)
+    frames = np.arange(BYSTANDER_FROM, NUM_FRAMES)
+    camera = cameras.select([cameras.names[BYSTANDER_VIEW]])
+    body = np.nan_to_num(np.asarray(other.mediapipe_3d["body"], np.float64)[frames])
+    width = float(np.asarray(camera.image_size)[0, 0])
+    for shift in ([0.8, 0.0, 0.0], [-0.8, 0.0, 0.0], [0.0, 0.0, 0.8], [0.0, 0.0, -0.8]):  # beside the subject, in view
+        pixels, _ = project_np(camera, body + np.array(shift))
+        if np.all((pixels[..., 0] > 0.1 * width) & (pixels[..., 0] < 0.9 * width)):
+            break
+    parts = {name: np.array(array) for name, array in keypoints.parts().items()}
+    parts["body"][BYSTANDER_VIEW, frames, :, :2] = pixels[:, 0]
+    for name in ("left_hand", "right_hand", "face"):
+        parts[name][BYSTANDER_VIEW, frames, :, 2] = 0.0
+    return dataclasses.replace(keypoints, **parts)
+
+
+def test_a_view_following_a_bystander_leaves_a_fit_of_the_others(model, four_views):
+    """A view whose detector follows someone else in most frames is left out there and named, and the fit of the
+    other views stands (poor, not unusable), while two cameras' rotations swapped stay unusable
+    (test_swapped_camera_rotations_are_unusable): the view agreed with the others before the bystander came, so its
+    calibration holds; a mis-placed camera agrees in no frame."""
+    cameras, keypoints = four_views
+    result = run_fit(model, cameras, follow_bystander(model, keypoints, cameras))
+    quality = result.quality
+    print(quality)
+    name = cameras.names[BYSTANDER_VIEW]
+    assert quality.verdict == "poor", str(quality)
+    warning = next(w for w in quality.warnings if w.code == "view_disagrees")
+    assert warning.severity == "poor" and repr(name) in warning.message and "follows someone else" in warning.message
+    assert not any(w.severity == "unusable" for w in quality.warnings), str(quality)
+    followed = np.asarray(result.rejected) | np.asarray(result.disagreeing)
+    assert followed[BYSTANDER_VIEW, BYSTANDER_FROM:].all() and not followed[BYSTANDER_VIEW, :BYSTANDER_FROM].any()
+    others = np.delete(np.asarray(result.robust_error_px), BYSTANDER_VIEW, axis=1)
+    assert np.nanmedian(others) < 5.0, f"the other views' median error {np.nanmedian(others):.1f} px"

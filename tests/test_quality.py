@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import smplx_jax
 from smplx_jax.fitting import (FitQuality, QualityLimits, assess_fit, bone_height, detection_size_px, limb_ratios)
 from smplx_jax.fitting._quality import BONE_HEIGHT_PER_STATURE, LIMB_FRACTIONS
 from smplx_jax.model import tables
@@ -159,8 +160,9 @@ def test_the_verdict_rides_in_fit_npz(tmp_path):
     assert back.verdict == "poor" and back.warnings == quality.warnings
 
 
-def test_a_view_left_out_in_most_frames_is_unusable():
-    """A view that disagrees with the others in most frames is mis-calibrated, not following a bystander."""
+def test_a_view_left_out_everywhere_is_unusable_and_in_most_frames_follows_someone():
+    """A view that disagrees with the others in every frame is mis-calibrated; one that agrees in some frames
+    follows someone else in the others."""
     from smplx_jax.fitting import assess_fit
 
     rng = np.random.default_rng(0)
@@ -172,7 +174,44 @@ def test_a_view_left_out_in_most_frames_is_unusable():
                   camera_names=["a", "b", "c"])
     rejected[1, :3] = True  # a bystander for 3 frames: allowed
     assert "view_disagrees" not in {w.code for w in assess_fit(**common, rejected=rejected).warnings}
-    rejected[1, :15] = True
+    rejected[1, :] = True  # in every frame: it agrees with the others in none, so it is mis-placed
     quality = assess_fit(**common, rejected=rejected)
     warning = next(w for w in quality.warnings if w.code == "view_disagrees")
-    assert warning.severity == "unusable" and "'b'" in warning.message and "75 %" in warning.message
+    assert warning.severity == "unusable" and "'b'" in warning.message and "100 %" in warning.message
+    rejected[1, 15:] = False  # agrees in the last 5 frames: its calibration holds, it follows someone else before
+    quality = assess_fit(**common, rejected=rejected)
+    warning = next(w for w in quality.warnings if w.code == "view_disagrees")
+    assert warning.severity == "poor" and "follows someone else" in warning.message and "5 frames" in warning.message
+    assert not any(w.severity == "unusable" for w in quality.warnings if w.code == "view_disagrees")
+
+
+def test_an_implausible_shape_and_a_hidden_stretch_are_flagged():
+    """A shape outside the population (|beta| beyond the chi-square quantile, though no coefficient is beyond 4)
+    is poor and names the girths that are off; a 12-frame stretch of one view whose detections disagree with the
+    fit is listed whatever the median over frames says (a note while few, poor above a quarter of the frames)."""
+    from smplx_jax.fitting import assess_fit
+    from smplx_jax.model import ShapeAssessment, body_measurements
+
+    model = smplx_jax.load_model()
+    betas = np.r_[0.0, 3.0, 3.0, -3.0, 2.5, np.zeros(5)]  # |beta| 5.8, largest 3
+    frames, views = 40, 3
+    common = dict(reprojection_error_px=np.full((frames, views), 3.0), body_size_px=np.full(views, 400.0),
+                  joints=fit_outputs()["joints"][:1].repeat(frames, 0), interpolated=np.zeros(frames, bool),
+                  camera_names=["a", "b", "c"])
+    measured = body_measurements(model, betas)
+    shape = ShapeAssessment(measured=measured, mean=body_measurements(model, np.zeros(10)),
+                            spread=np.full(4, 0.01))  # every change is "many standard deviations"
+    quality = assess_fit(**common, betas=betas, shape=lambda: shape)
+    warning = next(w for w in quality.warnings if w.code == "betas")
+    assert warning.severity == "poor" and "outside the model's population" in warning.message
+    assert f"chest {measured.chest_m:.2f} m" in warning.message, warning.message
+    assert assess_fit(**common, betas=0.9 * betas / np.linalg.norm(betas) * 5.0).verdict == "good"
+    disagreeing = np.zeros((views, frames), bool)
+    disagreeing[1, [3, 4, 5, 20, 31]] = True
+    quality = assess_fit(**common, betas=np.zeros(10), disagreeing=disagreeing, frame_numbers=np.arange(frames) + 60)
+    warning = next(w for w in quality.warnings if w.code == "detections_disagree")
+    assert warning.severity == "note" and quality.verdict == "good"
+    assert "camera 'b' frames 63-65, 80, 91" in warning.message, warning.message
+    disagreeing[1, 8:20] = True  # 17 of 40 frames
+    quality = assess_fit(**common, betas=np.zeros(10), disagreeing=disagreeing)
+    assert [w.severity for w in quality.warnings if w.code == "detections_disagree"] == ["poor"]

@@ -352,3 +352,4 @@ def detection_agreement(cameras: Cameras, body_3d: np.ndarray, body_2d: np.ndarr
     far = (seen & (error > far_px)).sum(-1)
     disagree = (count >= 3) & (far >= share * np.maximum(count, 1))
     return np.where(count > 0, median, np.nan), disagree.T
+

@@ -113,7 +113,17 @@ class QualityLimits:
     `FitConfig.reject_other_subject`) above which the fit is poor ..."""
     left_out_unusable: float = 0.5
     """... and above which it is unusable: a view that disagrees most of the time is mis-calibrated or paired with
-    the wrong video, not following a bystander."""
+    the wrong video, unless it agrees with the fit in some frames (`other_subject_frames`)."""
+    other_subject_frames: int = 3
+    """A view left out in most frames that agrees with the other views in at least this many frames (or
+    ``other_subject_share`` of them, whichever is more) is calibrated: where it disagrees it follows someone else
+    (poor, the fit rests on the other views). A mis-placed camera or a video paired with the wrong camera agrees in
+    none (on the synthetic and real cases of tests/test_fit_quality.py, two cameras' rotations swapped: 0). Tried
+    first and dropped: whether another pose of the camera puts the subject on its detections (RANSAC PnP) - a
+    bystander's body is a body too, and a fit that followed a wrong majority is no reference (shares 0.45-0.94 for
+    the mis-placed views, 0.55 for a bystander)."""
+    other_subject_share: float = 0.1
+    """... or this share of the frames."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -252,11 +262,11 @@ def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, b
         limits: the limits of every check.
         rejected: optional (C, F) bool, view-frames the fit left out because they disagree with the other views.
         disagreeing: optional (C, F) bool, view-frames whose detections disagree with the fit
-            (`disagreeing_view_frames`).
+            (`fitting._fit.detection_agreement`). With ``rejected``, they tell a view that follows someone else
+            (it agrees with the fit in some frames: `other_subject_frames`) from a mis-placed one (it agrees in none).
         shape: the betas' measurements against the population (`smplx_jax.model.assess_shape`), or a function that
             makes them (called only when the betas are outside the population, to say how).
         frame_numbers: (F,) the frames' numbers in the messages (default 0..F-1).
-
     Returns:
         :class:`FitQuality`.
     """
@@ -268,15 +278,34 @@ def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, b
     def warn(code: str, severity: str, message: str) -> None:
         warnings.append(QualityWarning(code, severity, message))
 
-    if rejected is not None:
-        share = np.asarray(rejected, bool).mean(axis=1)
-        for c, name in enumerate(names):
-            if share[c] > limits.left_out_poor:
-                severity = UNUSABLE if share[c] > limits.left_out_unusable else POOR
-                warn("view_disagrees", severity, f"camera {name!r}: left out in {100 * share[c]:.0f} % of the frames, "
-                     "its body far from where the other views put it: "
-                     + ("mis-calibrated or paired with the wrong video?" if severity == UNUSABLE
-                        else "a bystander followed, or the calibration is off"))
+    # views out of agreement with the fit: left out (they follow someone else, by the torso) or disagreeing
+    # (beyond the robust scale) in most frames. One that agrees in some frames has a calibration that holds and
+    # follows someone else in the others; one that agrees in none is mis-placed or paired with the wrong video.
+    num_frames = error.shape[0]
+    left_out = np.zeros((len(names), num_frames), bool) if rejected is None else np.asarray(rejected, bool)
+    out = left_out | (np.zeros_like(left_out) if disagreeing is None else np.asarray(disagreeing, bool))
+    seen = np.isfinite(error.T) | left_out
+    agreeing = (seen & ~out).sum(axis=1)
+    enough = max(limits.other_subject_frames, int(np.ceil(limits.other_subject_share * num_frames)))
+    share, out_share = left_out.mean(axis=1), out.sum(axis=1) / np.maximum(seen.sum(axis=1), 1)
+    follows_other = np.zeros(len(names), bool)
+    for c, name in enumerate(names):
+        if out_share[c] > limits.left_out_unusable and agreeing[c] >= enough and share[c] > limits.left_out_poor:
+            follows_other[c] = True
+            warn("view_disagrees", POOR, f"camera {name!r}: out of agreement with the fit in {100 * out_share[c]:.0f} % "
+                 f"of the frames (left out in {100 * share[c]:.0f} %): it follows someone else there (it agrees with "
+                 f"the other views in {agreeing[c]} frames, so its calibration holds); the fit rests on the other "
+                 "views")
+        elif share[c] > limits.left_out_poor:
+            head = (f"camera {name!r}: left out in {100 * share[c]:.0f} % of the frames, its body far from where the "
+                    "other views put it: ")
+            if share[c] > limits.left_out_unusable:
+                warn("view_disagrees", UNUSABLE, head + "mis-calibrated or paired with the wrong video (it agrees "
+                     f"with the other views in {agreeing[c]} frames, fewer than {enough})")
+            else:
+                warn("view_disagrees", POOR, head + "a bystander followed, or the calibration is off")
+    if follows_other.any():  # such a view is judged by the frames where it follows the subject
+        error = np.where(follows_other[None, :] & out.T, np.nan, error)
 
     # detections and reprojection, per view
     median_px = np.array([np.nanmedian(error[:, c]) if np.isfinite(error[:, c]).any() else np.nan
