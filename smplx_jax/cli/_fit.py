@@ -66,8 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cameras", default=None, metavar="NAMES",
                         help="comma-separated keypoint camera names to use (default all)")
     parser.add_argument("--by-order", action="store_true",
-                        help="pair keypoint cameras with calibration cameras by position, not by name (e.g. a "
-                             "Pose2Sim TOML's int_cam01_img... with videos cam01.mp4...)")
+                        help="pair keypoint cameras with calibration cameras by position, not by name (for "
+                             "names that do not pair even without case, separators, leading zeros and words such "
+                             "as int_/_img/_json: e.g. left, right with cam01, cam02)")
     add_fit_options(parser)
 
 
