@@ -17,8 +17,8 @@ ALLOWED = {
     "model": set(),
     "cameras": {"model"},
     "landmarks": {"model", "cameras"},
-    "solvers": set(),
-    "fitting": {"model", "cameras", "landmarks", "solvers"},
+    "solvers": {"_records"},
+    "fitting": {"model", "cameras", "landmarks", "solvers", "_records"},
     "io": {"model", "cameras", "landmarks"},
     "detect": {"io", "landmarks", "_progress"},
     "evaluation": {"model", "cameras", "landmarks", "io"},
@@ -27,7 +27,7 @@ ALLOWED = {
     "cli": ANYTHING,
 }
 """Floor -> the other parts of smplx_jax its modules may import (ANYTHING: no restriction)."""
-LEAF_MODULES = {"_progress"}
+LEAF_MODULES = {"_progress", "_records"}
 """Top-level modules that sit beside the floors and import nothing of smplx_jax."""
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from smplx_jax._records import check_record
+
 DEFAULT_BODY_WEIGHTS = (
     # MediaPipe pose landmarks 0..32. Face points of the pose model are weak (the face part covers them), hips sit
     # higher and wider than SMPL-X's hip joints, hands are handled by the hand part when it is detected.
@@ -124,18 +126,16 @@ class FitConfig:
     sequence's held-out views 100 and 1000 gave 15.6 px, 10000 16.6 px, no offsets 16.9 px (benchmarks/heldout.py)."""
 
     def __post_init__(self):
+        check_record(self, {"body_confidence_threshold": (0.0, 1.0), "part_confidence_threshold": (0.0, 1.0),
+                            "robust_scale_px": (1e-6, None), "start_robust_scale_mm": (1e-6, None),
+                            "landmark_offset_sigma_m": (1e-9, None), "init_iterations": (1, None),
+                            "iterations": (1, None), "cg_iterations": (1, None), "window": (2, None),
+                            "solver_rtol": (0.0, 1.0), "landmark_offset_landmarks": (0, 32)})
         if len(self.body_keypoint_weights) != 33:
             raise ValueError(f"FitConfig.body_keypoint_weights: {len(self.body_keypoint_weights)} values, expected 33")
         if self.face_landmarks not in ("ibug", "all"):
             raise ValueError(f"FitConfig.face_landmarks: '{self.face_landmarks}', expected 'ibug' or 'all'")
         if self.robust_loss not in ("cauchy", "geman_mcclure", "l2"):
             raise ValueError(f"FitConfig.robust_loss: '{self.robust_loss}', expected cauchy, geman_mcclure or l2")
-        for name in ("iterations", "init_iterations", "cg_iterations", "window"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"FitConfig.{name}: {getattr(self, name)}, expected a positive integer")
         if not 0 <= self.window_overlap < self.window // 2:
             raise ValueError(f"FitConfig.window_overlap: {self.window_overlap}, expected 0..{self.window // 2 - 1}")
-        for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            if isinstance(value, float) and value < 0:
-                raise ValueError(f"FitConfig.{field.name}: {value}, expected a non-negative number")

@@ -15,6 +15,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
+from smplx_jax._records import check_arguments
 from smplx_jax.cameras import Cameras, project_np
 from smplx_jax.fitting._cache import enable_compilation_cache
 from smplx_jax.fitting._config import FitConfig
@@ -255,6 +256,10 @@ def fit(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitCo
     Returns:
         :class:`FitResult`.
     """
+    check_arguments("fit", model=(model, SMPLXModel, "smplx_jax.load_model()"),
+                    cameras=(cameras, Cameras, "smplx_jax.Cameras (smplx_jax.io.load_cameras)"),
+                    keypoints=(keypoints, Keypoints, "smplx_jax.Keypoints (smplx_jax.io.load_keypoints)"),
+                    config=(config, (FitConfig, type(None)), "smplx_jax.FitConfig or None"))
     enable_compilation_cache()
     t_start = time.perf_counter()
     problem = prepare(model, cameras, keypoints, config, landmark_offsets=landmark_offsets)
@@ -352,4 +357,5 @@ def detection_agreement(cameras: Cameras, body_3d: np.ndarray, body_2d: np.ndarr
     far = (seen & (error > far_px)).sum(-1)
     disagree = (count >= 3) & (far >= share * np.maximum(count, 1))
     return np.where(count > 0, median, np.nan), disagree.T
+
 

@@ -15,6 +15,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from smplx_jax._records import check_arguments
 from smplx_jax.cameras import Cameras, Triangulation, triangulate
 from smplx_jax.fitting._config import FitConfig
 from smplx_jax.fitting._posing import FrameConstants
@@ -263,6 +264,10 @@ def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: F
 
     ``landmark_offsets``: (33, 3) offsets of the body landmarks learnt by an earlier fit of the same person (its
     ``FitResult.landmark_offsets``; NaN where none), kept fixed; None learns them when the config asks for it."""
+    check_arguments("prepare", model=(model, SMPLXModel, "smplx_jax.load_model()"),
+                    cameras=(cameras, Cameras, "smplx_jax.Cameras (smplx_jax.io.load_cameras)"),
+                    keypoints=(keypoints, Keypoints, "smplx_jax.Keypoints (smplx_jax.io.load_keypoints)"),
+                    config=(config, (FitConfig, type(None)), "smplx_jax.FitConfig or None"))
     config = FitConfig() if config is None else config
     timings = {}
     t_start = time.perf_counter()

@@ -38,6 +38,7 @@ from typing import Callable
 
 import numpy as np
 
+from smplx_jax._records import check_record
 from smplx_jax.model import ShapeAssessment, tables
 
 GOOD, POOR, UNUSABLE = "good", "poor", "unusable"
@@ -124,6 +125,12 @@ class QualityLimits:
     the mis-placed views, 0.55 for a bystander)."""
     other_subject_share: float = 0.1
     """... or this share of the frames."""
+
+    def __post_init__(self):
+        fractions = ("left_out_poor", "left_out_unusable", "interpolated_poor", "interpolated_unusable",
+                     "disagree_share", "disagree_poor", "other_subject_share", "reprojection_poor",
+                     "reprojection_unusable")
+        check_record(self, {**{name: (0.0, 1.0) for name in fractions}, "betas_quantile": (0.5, 1.0 - 1e-12)})
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,6 +15,7 @@ import equinox as eqx
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
+from smplx_jax._records import check_record
 from smplx_jax.solvers._descent import SequenceDescent
 from smplx_jax.solvers._problem import SequenceProblem, SequenceVariables, sequence_residuals, sum_squares
 from smplx_jax.solvers._search import NielsenSearch
@@ -54,6 +55,10 @@ class SolveSettings:
     coupled_shared: int | None = None
     """Shared variables solved with the frames in each step (the leading ones; the rest follow in one block
     Gauss-Seidel sweep); None: all of them."""
+
+    def __post_init__(self):
+        check_record(self, {"iterations": (1, None), "cg_iterations": (1, None), "rtol": (0.0, 1.0)},
+                     optional=("coupled_shared",))
 
 
 class SolveStats(eqx.Module):
