@@ -11,6 +11,7 @@ folder and an unwritable folder, for every option that names one.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -348,3 +349,93 @@ def test_the_suite_reaches_every_command():
 
     tried = {line.split()[0] for _, line, _ in CASES}
     assert tried == set(COMMANDS), set(COMMANDS) ^ tried
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# No command replaces one of its own inputs (issue 23): refused in one line naming both, before any work
+
+
+@pytest.fixture(scope="module")
+def own_inputs(inputs, tmp_path_factory) -> Path:
+    """io/: inputs named as the commands name their outputs (calibration.json, fit.npz, ...), a valid EasyMocap
+    folder, a --real folder whose calibration is calibration.json, a video in a detect resume folder, and link/ -> io/."""
+    base = tmp_path_factory.mktemp("own")
+    io = base / "io"
+    io.mkdir()
+    shutil.copy(inputs / "calib.json", io / "calibration.json")
+    for name in ("keypoints.npz", "fit.npz", "gt.npz", "cam01.mp4", "cam02.mp4"):
+        shutil.copy(inputs / name, io / name)
+    (io / "easymocap").mkdir()
+    write_easymocap(load_cameras(inputs / "calib.json"), io / "easymocap")
+    (io / "real" / "calibration").mkdir(parents=True)
+    shutil.copy(inputs / "calib.json", io / "real" / "calibration" / "calibration.json")
+    shutil.copytree(inputs / "real" / "videos", io / "real" / "videos")
+    (io / "k.npz.partial").mkdir()
+    shutil.copy(inputs / "cam01.mp4", io / "k.npz.partial" / "cam01.mp4")
+    (base / "link").symlink_to(io, target_is_directory=True)
+    return base
+
+
+OWN_INPUT_CASES = [
+    ("fit: --out beside its calibration.json", "fit --calib {t}/io/calibration.json --keypoints {t}/io/keypoints.npz "
+     "--out {t}/io", ["--out ", "calibration.json: is the input --calib"]),
+    ("fit: --out through a link", "fit --calib {t}/io/calibration.json --keypoints {t}/io/keypoints.npz "
+     "--out {t}/link", ["--out ", "is the input --calib"]),
+    ("fit: --landmarks-from the fit it replaces", "fit --calib {i}/calib.json --keypoints {i}/keypoints.npz "
+     "--out {t}/io --landmarks-from {t}/io/fit.npz", ["--out ", "fit.npz: is the input --landmarks-from"]),
+    ("fit: --out inside an EasyMocap calibration", "fit --calib {t}/io/easymocap --keypoints {i}/keypoints.npz "
+     "--out {t}/io/easymocap", ["--out ", "lies inside the input --calib"]),
+    ("run: --out beside its calibration.json", "run --calib {t}/io/calibration.json --videos {t}/io/cam01.mp4 "
+     "{t}/io/cam02.mp4 --out {t}/io", ["--out ", "is the input --calib"]),
+    ("demo: --real calibration as --out", "demo --real {t}/io/real --out {t}/io/real/calibration",
+     ["--out ", "calibration.json: is the input --real"]),
+    ("convert: OUT is IN", "convert {t}/io/calibration.json {t}/io/calibration.json", ["OUT ", "is the input IN"]),
+    ("convert: OUT is IN spelt otherwise", "convert {t}/io/calibration.json {t}/link/../io/./calibration.json",
+     ["OUT ", "is the input IN"]),
+    ("convert: EasyMocap folder onto itself", "convert {t}/io/easymocap {t}/io/easymocap --format easymocap",
+     ["OUT ", "intri.yml: lies inside the input IN"]),
+    ("export: --trc is FIT", "export {t}/io/fit.npz --trc {t}/io/fit.npz", ["--trc ", "is the input FIT"]),
+    ("export: --glb is FIT through a link", "export {t}/io/fit.npz --glb {t}/link/fit.npz",
+     ["--glb ", "is the input FIT"]),
+    ("eval: --json is --gt", "eval --fit {t}/io/fit.npz --gt {t}/io/gt.npz --json {t}/io/gt.npz",
+     ["--json ", "is the input --gt"]),
+    ("render: --out is a video", "render --fit {i}/fit.npz --calib {i}/calib.json --videos {t}/io/cam01.mp4 "
+     "--out {t}/io/cam01.mp4", ["--out ", "cam01.mp4: is the input --videos"]),
+    ("detect: a video in the resume folder", "detect {t}/io/k.npz.partial/cam01.mp4 {t}/io/cam02.mp4 "
+     "--out {t}/io/k.npz", ["--out ", "k.npz.partial: holds the input VIDEO"]),
+]
+
+
+@pytest.mark.parametrize("command, fragments", [(line, fragments) for _, line, fragments in OWN_INPUT_CASES],
+                         ids=[name for name, _, _ in OWN_INPUT_CASES])
+def test_no_command_replaces_its_own_inputs(inputs, own_inputs, command, fragments):
+    argv = [part.format(i=inputs, t=own_inputs) for part in command.split()]
+    before = tree(own_inputs), tree(inputs)
+    code, out, err = run_cli(argv)
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and "Traceback" not in err and len(lines) == 1, (code, err)
+    assert lines[0].startswith(f"smplx-jax {argv[0]}: error: "), lines[0]
+    for fragment in fragments:
+        assert fragment in lines[0], (fragment, lines[0])
+    assert (tree(own_inputs), tree(inputs)) == before, "an input was replaced, or something was written"
+
+
+def test_outputs_beside_inputs_are_not_taken_for_them(tmp_path):
+    """The check refuses the same file (spelt otherwise, linked, hard-linked), a folder holding an input and a path
+    inside an input folder; neighbours, and an output folder that merely holds the input files, pass."""
+    from smplx_jax.cli._pipeline import check_spares_inputs
+
+    (tmp_path / "in").mkdir()
+    calib = tmp_path / "in" / "calib.json"
+    calib.write_text("{}")
+    (tmp_path / "hard.json").hardlink_to(calib)
+    (tmp_path / "soft.json").symlink_to(calib)
+    for output, how in ((calib, "is"), (tmp_path / "in" / ".." / "in" / "calib.json", "is"),
+                        (tmp_path / "soft.json", "is"), (tmp_path / "hard.json", r"is \(a link to\)"),
+                        (tmp_path / "in", "holds")):
+        with pytest.raises(ValueError, match=rf"^--out {re.escape(str(output))}: {how} the input --calib "):
+            check_spares_inputs([("--out", output)], [("--calib", calib)])
+    with pytest.raises(ValueError, match=r"x.json: lies inside the input --keypoints .*in; a command never"):
+        check_spares_inputs([("--out", tmp_path / "in" / "x.json")], [("--keypoints", tmp_path / "in")])
+    check_spares_inputs([("--out", tmp_path / "in" / "fit.npz"), ("--png", None), ("--out", tmp_path / "c.json")],
+                        [("--calib", calib), ("--model", None)])

@@ -19,17 +19,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from smplx_jax.cli._pipeline import check_out_file
+    from smplx_jax.cli._pipeline import check_out_file, check_spares_inputs
     from smplx_jax.io import load_cameras, save_cameras
-    from smplx_jax.io._calib_easymocap import INTRINSICS_NAME, easymocap_folder
+    from smplx_jax.io._calib_easymocap import EXTRINSICS_NAME, INTRINSICS_NAME, easymocap_folder
     from smplx_jax.io._calibration import calibration_format
 
     if (args.format or calibration_format(args.out)) == "easymocap":  # two files in the folder OUT (or OUT's)
         folder = easymocap_folder(args.out)
         # an existing folder must take the files; a new one is made in an existing, writable folder
         check_out_file(folder / INTRINSICS_NAME if folder.exists() else folder, "OUT")
+        outputs = [("OUT", folder / INTRINSICS_NAME), ("OUT", folder / EXTRINSICS_NAME)]
     else:
         check_out_file(args.out, "OUT")
+        outputs = [("OUT", args.out)]
+    check_spares_inputs(outputs, [("IN", args.source)])
     cameras = load_cameras(args.source)
     save_cameras(cameras, args.out, format=args.format)
     print(f"wrote {args.out} ({cameras.num_cameras} cameras: {', '.join(cameras.names)})")

@@ -37,6 +37,10 @@ HELD_OUT_CONFIDENCE = 0.5
 HELD_OUT_LANDMARKS = tuple(range(11, 33))
 """MediaPipe body landmarks scored in the held-out view: shoulders to feet (the face points are left out: the face of
 the shared sequence is pixelated, and the pose model's face points are weakly weighted by the fitter)."""
+DEMO_OUTPUT_NAMES = ("fit.npz", "amass.npz", "calibration.json", "report.png", "fit.glb", "keypoints.npz",
+                     "keypoints.json", "keypoints.npz.partial", "gt.npz", "contact_sheet.png", "overlay.mp4",
+                     "metrics.json", "heldout.json")
+"""What `demo` (synthetic or --real) may write into --out (`check_spares_inputs` checks them against its inputs)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -233,14 +237,17 @@ def run_synthetic(args: argparse.Namespace) -> int:
     import smplx_jax
     from smplx_jax.cli._fit import fit_config
     from smplx_jax.cli._gender import gender_option
-    from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, fit_and_write, fit_params, parts_text,
-                                         quality_exit_code, summary)
+    from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, check_spares_inputs, fit_and_write, fit_params,
+                                         parts_text, quality_exit_code, summary)
     from smplx_jax.cli._posing import pose_sequence
     from smplx_jax.evaluation import evaluate, format_table, save_ground_truth, synthetic_sequence
     from smplx_jax.io import atomic_write, save_cameras, save_keypoints
 
     began = time.perf_counter()
+    from smplx_jax.cli._fit import fit_inputs
+
     _check_options(args)
+    check_spares_inputs([("--out", args.out / name) for name in DEMO_OUTPUT_NAMES], fit_inputs(args))
     config = fit_config(args)
     check_out_dir(args.out)
     model = smplx_jax.load_model(args.model, gender=gender_option(args))
@@ -343,9 +350,9 @@ def run_real(args: argparse.Namespace) -> int:
 
     import smplx_jax
     from smplx_jax.cameras import triangulate
-    from smplx_jax.cli._fit import fit_config
+    from smplx_jax.cli._fit import fit_config, fit_inputs
     from smplx_jax.cli._gender import gender_option
-    from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, fit_and_write, fit_cameras,
+    from smplx_jax.cli._pipeline import (as_dtype, check_out_dir, check_spares_inputs, fit_and_write, fit_cameras,
                                          load_landmark_offsets, parts_text, quality_exit_code, summary)
     from smplx_jax.cli._run import detect_cached
     from smplx_jax.detect import parse_frame_range
@@ -354,6 +361,8 @@ def run_real(args: argparse.Namespace) -> int:
     began = time.perf_counter()
     config = fit_config(args)
     calibration, videos = find_real_inputs(args.real)
+    check_spares_inputs([("--out", args.out / name) for name in DEMO_OUTPUT_NAMES],
+                        [*fit_inputs(args), ("--real", calibration), *(("--real", video) for video in videos)])
     cameras = load_cameras(calibration)
     names = [video.stem for video in videos]
     cameras, how = pair_cameras_by_stem(cameras, names)

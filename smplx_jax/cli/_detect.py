@@ -37,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from smplx_jax.cli._pipeline import check_out_file
+    from smplx_jax.cli._pipeline import check_out_file, check_spares_inputs
     from smplx_jax.detect import DetectSettings, detect_videos, parse_frame_range, parse_rotations
 
     frames = parse_frame_range(args.frames)
@@ -50,6 +50,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--out {args.out}: {partial} is a file; expected the resume folder there (remove the file)")
     if args.preview is not None:
         check_out_file(Path(args.preview), "--preview")
+    check_spares_inputs([("--out", Path(args.out)), ("--out", partial),
+                         ("--preview", None if args.preview is None else Path(args.preview))],
+                        [("VIDEO", Path(video)) for video in args.videos])
     if args.preview_frame is not None and (args.preview_frame < (frames[0] or 0)
                                            or (frames[1] is not None and args.preview_frame >= frames[1])):
         raise ValueError(f"--preview-frame {args.preview_frame}: expected a frame inside --frames {args.frames}")

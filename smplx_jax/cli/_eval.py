@@ -78,12 +78,15 @@ def run(args: argparse.Namespace) -> int:
     from smplx_jax.evaluation import check_finite, evaluate, format_table, ground_truth_in_metres
 
     from smplx_jax.cli._gender import gender_option
-    from smplx_jax.cli._pipeline import check_out_file
+    from smplx_jax.cli._pipeline import check_out_file, check_spares_inputs
 
     gender_option(args)  # a bad --gender fails before any work
     for path, option in ((args.json, "--json"), (args.plot, "--plot")):  # before any work
         if path is not None:
             check_out_file(path, option)
+    check_spares_inputs([("--json", args.json), ("--plot", args.plot)],
+                        [("--fit", args.fit), ("--gt", args.gt),
+                         ("--model", None if args.model is None else Path(args.model))])
     fit = _load_arrays(args.fit, "fit")
     gt = _load_arrays(args.gt, "ground-truth")
     for key in ("joints", "vertices"):

@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from smplx_jax.cli._gender import gender_option
-    from smplx_jax.cli._pipeline import check_out_file
+    from smplx_jax.cli._pipeline import check_out_file, check_spares_inputs
     from smplx_jax.io import (load_fit, load_fit_model, save_fit_bvh, save_fit_glb, save_fit_joints_trc,
                               save_fit_landmarks_trc)
 
@@ -45,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
     if args.units == "cm" and (args.trc or args.trc_landmarks):
         raise ValueError("--units cm: TRC files are in m or mm (OpenSim reads both); pick one of those")
     chosen = {option: path for option, path in outputs.items() if path is not None}
+    check_spares_inputs(chosen.items(), [("FIT", args.fit), ("--model", None if args.model is None
+                                                             else Path(args.model))])
     for option, path in chosen.items():
         check_out_file(path, option)
         same = [other for other, path_other in chosen.items() if other != option and path_other == path]

@@ -117,13 +117,24 @@ def folder_options(args: argparse.Namespace) -> dict:
     return options
 
 
+def fit_inputs(args: argparse.Namespace) -> list[tuple[str, Path | None]]:
+    """The files a fit reads, by option (for `check_spares_inputs`)."""
+    inputs: list[tuple[str, Path | None]] = [("--model", None if args.model is None else Path(args.model)),
+                                              ("--landmarks-from", args.landmarks_from)]
+    for option in ("calib", "keypoints"):
+        if hasattr(args, option):
+            inputs.append((f"--{option}", getattr(args, option)))
+    return inputs
+
+
 def run(args: argparse.Namespace) -> int:
     import smplx_jax
-    from smplx_jax.cli._pipeline import (check_out_dir, fit_and_write, load_inputs, load_landmark_offsets,
-                                         quality_exit_code, report)
+    from smplx_jax.cli._pipeline import (FIT_OUTPUT_NAMES, check_out_dir, check_spares_inputs, fit_and_write,
+                                         load_inputs, load_landmark_offsets, quality_exit_code, report)
 
     from smplx_jax.cli._gender import gender_option
 
+    check_spares_inputs([("--out", args.out / name) for name in FIT_OUTPUT_NAMES], fit_inputs(args))
     config = fit_config(args)
     gender = gender_option(args)  # a bad --gender fails before the inputs are read
     cameras, keypoints, start = load_inputs(args.calib, args.keypoints, frames=args.frames, cameras=args.cameras,

@@ -20,12 +20,13 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from smplx_jax.cli._gender import gender_option
-    from smplx_jax.cli._pipeline import check_out_file
+    from smplx_jax.cli._pipeline import check_out_file, check_spares_inputs
 
     out = Path(args.out)
     if out.suffix.lower() not in (".obj", ".ply"):
         raise ValueError(f"--out {out}: expected a .obj or .ply file name")
     check_out_file(out, "--out")
+    check_spares_inputs([("--out", out)], [("--model", None if args.model is None else Path(args.model))])
     gender = gender_option(args)
 
     import jax

@@ -71,6 +71,49 @@ def check_out_file(path: Path, option: str) -> None:
                          "writable folder") from None
 
 
+FIT_OUTPUT_NAMES = ("fit.npz", "amass.npz", "calibration.json", "report.png", "fit.glb")
+"""The files `write_outputs` may write into a fit's --out folder (`check_spares_inputs` checks them all)."""
+
+
+def check_spares_inputs(outputs, inputs) -> None:
+    """Refuse, before any work, a command line whose outputs would replace one of its own inputs.
+
+    ``outputs`` and ``inputs`` are (option, path) pairs (None paths are skipped). An output clashes with an input
+    when it is the same file (after resolving links, or a hard link to it), when the input lies inside it (an output
+    folder that is replaced or removed), or when it lies inside an input folder (an EasyMocap calibration, a folder
+    of JSON keypoints: its files are the input).
+
+    Raises ValueError naming the output option and path and the input option and path.
+    """
+    chosen = [(option, Path(path)) for option, path in inputs if path is not None]
+    for out_option, out_path in outputs:
+        if out_path is None:
+            continue
+        out_path = Path(out_path)
+        for in_option, in_path in chosen:
+            how = _clash(out_path, in_path)
+            if how:
+                raise ValueError(f"{out_option} {out_path}: {how} the input {in_option} {in_path}; a command never "
+                                 "replaces its own inputs: write the output elsewhere")
+
+
+def _clash(output: Path, source: Path) -> str | None:
+    """How writing ``output`` would replace the input ``source`` ("is", "holds", "lies in"), or None."""
+    out_real, in_real = output.resolve(), source.resolve()
+    if out_real == in_real:
+        return "is"
+    try:
+        if output.exists() and source.exists() and os.path.samefile(output, source):
+            return "is (a link to)"
+    except OSError:
+        pass
+    if out_real in in_real.parents:
+        return "holds"
+    if in_real.is_dir() and in_real in out_real.parents:
+        return "lies inside"
+    return None
+
+
 def _probe_write(folder: Path) -> None:
     """Create and delete an empty file in ``folder`` (OSError when that is refused). It is named like
     `atomic_write`'s temporary files, so a run killed right here leaves nothing that the next write keeps."""

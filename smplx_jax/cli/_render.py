@@ -192,6 +192,12 @@ def render_fit(fit: Path, calib: Path, videos: Sequence[Path], *, out: Path | No
 
     videos = [Path(video) for video in videos]
     _check_options(out, png, report, alpha, start, keypoints_start, max_width, columns, workers)
+    from smplx_jax.cli._pipeline import check_spares_inputs
+
+    check_spares_inputs([("--out", out), ("--png", png), ("--report", report)],
+                        [("--fit", Path(fit)), ("--calib", Path(calib)), *(("--videos", video) for video in videos),
+                         ("--keypoints", None if keypoints is None else Path(keypoints)),
+                         ("--model", None if model is None else Path(model))])
     fitted = load_fit(fit)
     params = fitted["params"]
     num_frames = params["global_orient"].shape[0]

@@ -7,10 +7,16 @@ import json
 import sys
 from pathlib import Path
 
+from smplx_jax.cli._pipeline import FIT_OUTPUT_NAMES
+
 HELP = "Detect, fit and draw overlays in one go: videos + calibration -> DIR/keypoints.npz, fit.npz, overlay.mp4."
 
 DETECTIONS_META = "keypoints.json"
 """Next to DIR/keypoints.npz: the videos and frame range it was detected from (a rerun with the same reuses it)."""
+
+RUN_OUTPUT_NAMES = (*FIT_OUTPUT_NAMES, "keypoints.npz", DETECTIONS_META, "keypoints.npz.partial", "overlay.mp4",
+                    "overlay.png")
+"""What `run` writes into --out: the fit's files, the detections (and their resume folder), the overlays."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -68,12 +74,14 @@ def _check_pairing(cameras, names: list[str], by_order: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     import smplx_jax
     from smplx_jax.cli import _render as render
-    from smplx_jax.cli._fit import fit_config
-    from smplx_jax.cli._pipeline import (check_out_dir, fit_and_write, fit_cameras, load_landmark_offsets,
-                                         quality_exit_code, report)
+    from smplx_jax.cli._fit import fit_config, fit_inputs
+    from smplx_jax.cli._pipeline import (check_out_dir, check_spares_inputs, fit_and_write, fit_cameras,
+                                         load_landmark_offsets, quality_exit_code, report)
     from smplx_jax.detect import parse_frame_range, probe_video
     from smplx_jax.io import load_cameras
 
+    check_spares_inputs([("--out", args.out / name) for name in RUN_OUTPUT_NAMES],
+                        [*fit_inputs(args), *(("--videos", video) for video in args.videos)])
     config = fit_config(args)
     for video in args.videos:
         if not video.is_file():
