@@ -94,7 +94,7 @@ class QualityLimits:
     10 betas, |beta| 5.4) lies outside the model's population (poor)."""
     beta_component_poor: float = 4.0
     """... as does one with a coefficient beyond this many standard deviations."""
-    girth_z_poor: float = 3.0
+    girth_z_poor: float = 2.5
     """A girth or the stature this many population standard deviations from the mean is named in that warning."""
     disagree_scale: float = 3.0
     """A detected body landmark farther from the fit than this many robust scales (`FitConfig.robust_scale_px`)
