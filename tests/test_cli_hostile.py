@@ -168,6 +168,12 @@ CASES = [
      ["--trc ", "also given to --trc-landmarks"]),
     ("export: TRC in cm", "export {i}/fit.npz --trc {o}/j.trc --units cm", ["--units cm"]),
     ("export: not the fit's model", "export {i}/fit.npz --bvh {o}/a.bvh", ["is not the fit's model", "--model"]),
+    ("export: not the fit's model, a TRC first", "export {i}/fit.npz --glb {o}/z.glb --trc {o}/z.trc",
+     ["is not the fit's model", "--model"]),
+    ("export: not the fit's model, every export", "export {i}/fit.npz --trc {o}/z.trc --bvh {o}/z.bvh "
+     "--trc-landmarks {o}/l.trc --glb {o}/z.glb", ["is not the fit's model", "--model"]),
+    ("export: one file for two exports, spelt otherwise", "export {i}/fit.npz --trc {o}/a.trc --trc-landmarks "
+     "{o}/../out/a.trc", ["--trc ", "also given to --trc-landmarks"]),
     # forward
     ("forward: --out not a mesh", "forward --out {o}/mesh.stl", ["--out ", "expected a .obj or .ply"]),
     ("forward: --out a folder", "forward --out {i}/folder.obj", ["--out ", "folder.obj: is a directory"]),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
 HELP = ("Export a fit (fit.npz) for other tools: --bvh (animation packages), --trc / --trc-landmarks (OpenSim, "
@@ -35,8 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from smplx_jax.cli._gender import gender_option
     from smplx_jax.cli._pipeline import check_out_file, check_spares_inputs
-    from smplx_jax.io import (load_fit, load_fit_model, save_fit_bvh, save_fit_glb, save_fit_joints_trc,
-                              save_fit_landmarks_trc)
+    from smplx_jax.io import (atomic_write, load_fit, load_fit_model, save_fit_bvh, save_fit_glb,
+                              save_fit_joints_trc, save_fit_landmarks_trc)
 
     outputs = {"--bvh": args.bvh, "--trc": args.trc, "--trc-landmarks": args.trc_landmarks, "--glb": args.glb}
     if all(path is None for path in outputs.values()):
@@ -49,25 +50,24 @@ def run(args: argparse.Namespace) -> int:
                                                              else Path(args.model))])
     for option, path in chosen.items():
         check_out_file(path, option)
-        same = [other for other, path_other in chosen.items() if other != option and path_other == path]
+        same = [other for other, path_other in chosen.items()
+                if other != option and Path(path_other).resolve() == Path(path).resolve()]
         if same:
             raise ValueError(f"{option} {path}: also given to {same[0]}; expected a file of its own for each export")
     fit = load_fit(args.fit)
-    written = []
-    if args.trc:
-        save_fit_joints_trc(args.trc, fit, up_axis=args.up, units=args.units)
-        written.append(args.trc)
-    if args.bvh or args.trc_landmarks or args.glb:
-        model = load_fit_model(fit, args.model, gender=gender)
-        if args.bvh:
-            save_fit_bvh(args.bvh, fit, model, up_axis=args.up, units=args.units)
-            written.append(args.bvh)
-        if args.trc_landmarks:
-            save_fit_landmarks_trc(args.trc_landmarks, fit, model, up_axis=args.up, units=args.units)
-            written.append(args.trc_landmarks)
-        if args.glb:
-            save_fit_glb(args.glb, fit, model, up_axis=args.up)
-            written.append(args.glb)
+    # Everything is checked (the model included) before anything is written; the files are then written to
+    # temporary names and renamed together, so a failure leaves no export and earlier files as they were.
+    model = load_fit_model(fit, args.model, gender=gender) if args.bvh or args.trc_landmarks or args.glb else None
+    writers = {
+        "--trc": lambda path: save_fit_joints_trc(path, fit, up_axis=args.up, units=args.units),
+        "--bvh": lambda path: save_fit_bvh(path, fit, model, up_axis=args.up, units=args.units),
+        "--trc-landmarks": lambda path: save_fit_landmarks_trc(path, fit, model, up_axis=args.up, units=args.units),
+        "--glb": lambda path: save_fit_glb(path, fit, model, up_axis=args.up),
+    }
+    with contextlib.ExitStack() as stack:
+        for option, path in chosen.items():
+            writers[option](stack.enter_context(atomic_write(path)))
+    written = list(chosen.values())
     num_frames = fit["joints"].shape[0]
     print(f"exported {num_frames} frames at {fit['fps']:g} fps: " + ", ".join(str(path) for path in written))
     return 0
