@@ -58,12 +58,13 @@ def run(args: argparse.Namespace) -> int:
     # Everything is checked (the model included) before anything is written; the files are then written to
     # temporary names and renamed together, so a failure leaves no export and earlier files as they were.
     model = load_fit_model(fit, args.model, gender=gender) if args.bvh or args.trc_landmarks or args.glb else None
-    writers = {
-        "--trc": lambda path: save_fit_joints_trc(path, fit, up_axis=args.up, units=args.units),
-        "--bvh": lambda path: save_fit_bvh(path, fit, model, up_axis=args.up, units=args.units),
-        "--trc-landmarks": lambda path: save_fit_landmarks_trc(path, fit, model, up_axis=args.up, units=args.units),
-        "--glb": lambda path: save_fit_glb(path, fit, model, up_axis=args.up),
-    }
+    writers: dict = {"--trc": lambda path: save_fit_joints_trc(path, fit, up_axis=args.up, units=args.units)}
+    if model is not None:
+        writers.update({
+            "--bvh": lambda path: save_fit_bvh(path, fit, model, up_axis=args.up, units=args.units),
+            "--trc-landmarks": lambda path: save_fit_landmarks_trc(path, fit, model, up_axis=args.up,
+                                                                   units=args.units),
+            "--glb": lambda path: save_fit_glb(path, fit, model, up_axis=args.up)})
     with contextlib.ExitStack() as stack:
         for option, path in chosen.items():
             writers[option](stack.enter_context(atomic_write(path)))
