@@ -22,10 +22,18 @@ Figures per body:
 - stature and waist of both zero-pose meshes (``body_measurements``).
 
     python benchmarks/rendered_truth.py [--quick] [--bodies average tall ...] [--frames 30] [--views 4]
-                                        [--gender auto|neutral|male|female] [--work DIR] [--cache]
+                                        [--gender auto|neutral|male|female] [--work DIR [--reuse]] [--cache]
+                                        [--set FIELD=VALUE ...] [--diagnose]
                                         [--sheet docs/rendered_truth.png] [--out benchmarks/results/rendered_truth.json]
 
-About 7.5 minutes for the seven bodies on a loaded 2-core machine (load average 7-9), of which detection is half.
+About 8 minutes for the seven bodies on a loaded 2-core machine (load average 5-12), of which detection is half and
+the first fit's compile one minute (later fits take 2-5 s). ``--work DIR --reuse`` takes the videos and detections
+of an earlier run with ``--work DIR`` (the truth is recomputed: it is seeded), so that FitConfig variants
+(``--set shape_reg_scale=3 --set landmark_offsets=false``) cost only the fits. ``--diagnose`` adds where the error
+sits (``_truth_diagnosis.py``): MPJPE per joint group and after each alignment (pelvis, centroid, rigid, one scale,
+similarity), the detector's gap per body landmark in its joint's frame (the triangulated detections minus the true
+mapped landmark, what the learnt landmark offsets should absorb) beside the offsets the fit learnt, and an oracle fit
+given each body's measured gap as fixed offsets.
 """
 
 from __future__ import annotations
@@ -358,20 +366,26 @@ def run_body(body: Body, model, sensitivity, args, work: Path) -> tuple[dict, li
     folder.mkdir(parents=True, exist_ok=True)
     timings["truth_s"] = time.perf_counter() - began
 
-    start = time.perf_counter()
     keep = args.frames // 2
-    videos, kept = render_videos(model, cameras, vertices, colors, body.scene, folder, body.seed, keep)
-    timings["render_s"] = time.perf_counter() - start
+    reused = args.reuse and (folder / "keypoints.npz").is_file()
+    if reused:  # the videos and detections of an earlier run with the same bodies, frames and views
+        keypoints = reuse_detections(folder, cameras, args.frames)
+        kept = [read_frame(folder / f"{name}.mp4", keep) for name in cameras.names]
+        timings["render_s"] = timings["detect_s"] = 0.0
+    else:
+        start = time.perf_counter()
+        videos, kept = render_videos(model, cameras, vertices, colors, body.scene, folder, body.seed, keep)
+        timings["render_s"] = time.perf_counter() - start
 
-    start = time.perf_counter()
-    summary = detect_videos(videos, folder / "keypoints.npz", show_progress=False)
-    timings["detect_s"] = time.perf_counter() - start
-    keypoints = summary.keypoints
+        start = time.perf_counter()
+        summary = detect_videos(videos, folder / "keypoints.npz", show_progress=False)
+        timings["detect_s"] = time.perf_counter() - start
+        keypoints = summary.keypoints
     truth_px = project(cameras, landmarks[:, : keypoints.body.shape[2]])
     detected, detection_px, counted = detection_error(np.asarray(keypoints.body, np.float64), truth_px)
 
     start = time.perf_counter()
-    result = smplx_jax.fit(model, cameras, keypoints)
+    result = smplx_jax.fit(model, cameras, keypoints, args.fit_config)
     timings["fit_s"] = time.perf_counter() - start
     metrics = evaluate(result.joints, joints, fps=FPS)["groups"]["body"]
     fitted_betas = np.asarray(result.betas, np.float64)
@@ -400,10 +414,127 @@ def run_body(body: Body, model, sensitivity, args, work: Path) -> tuple[dict, li
         "reprojection_px": float(np.nanmedian(result.reprojection_error_px)),
         "quality": str(getattr(result.quality, "verdict", "")),
         "bars_met": bool(bars) if body.adult else None,
+        "reused_detections": reused,
         **timings,
     }
+    if args.diagnose:
+        row["diagnosis"] = diagnose(model, cameras, keypoints, result, joints, landmarks, arrays, betas, args)
     body_detections = np.asarray(keypoints.body, np.float64)[:, keep]
     return row, kept, body_detections
+
+
+def reuse_detections(folder: Path, cameras, frames: int):
+    """The detections an earlier run wrote into ``folder`` (``--reuse``), checked against this run's rig."""
+    from smplx_jax.io import load_keypoints
+
+    keypoints = load_keypoints(folder / "keypoints.npz")
+    if tuple(keypoints.camera_names) != tuple(cameras.names) or keypoints.num_frames != frames:
+        raise ValueError(f"{folder / 'keypoints.npz'}: cameras {list(keypoints.camera_names)} x "
+                         f"{keypoints.num_frames} frames, expected {list(cameras.names)} x {frames} (--reuse needs "
+                         "the --views and --frames of the run that wrote it)")
+    return keypoints
+
+
+def read_frame(path: Path, index: int) -> np.ndarray:
+    """Frame ``index`` of a video (for the contact sheet of a ``--reuse`` run)."""
+    capture = cv2.VideoCapture(str(path))
+    try:
+        capture.set(cv2.CAP_PROP_POS_FRAMES, index)
+        ok, image = capture.read()
+    finally:
+        capture.release()
+    if not ok:
+        raise ValueError(f"{path}: cannot read frame {index}")
+    return image
+
+
+def fit_config(settings: list[str]) -> "smplx_jax.FitConfig":
+    """The default FitConfig with ``FIELD=VALUE`` settings (``--set``): float, int, bool and str fields."""
+    config = smplx_jax.FitConfig()
+    kinds = {field.name: str(field.type) for field in dataclasses.fields(config)}
+    changes: dict = {}
+    for setting in settings:
+        name, sep, text = setting.partition("=")
+        if not sep or name not in kinds:
+            raise ValueError(f"--set {setting}: expected FIELD=VALUE with a FitConfig field ({', '.join(kinds)})")
+        kind = kinds[name]
+        try:
+            if kind == "bool":
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(text)
+                changes[name] = text.lower() in ("true", "1")
+            elif kind in ("float", "int", "str"):
+                changes[name] = {"float": float, "int": int, "str": str}[kind](text)
+            else:
+                raise ValueError(f"--set {setting}: FitConfig.{name} is {kind}; --set takes float, int, bool and "
+                                 "str fields")
+        except ValueError as error:
+            if str(error).startswith("--set"):
+                raise
+            raise ValueError(f"--set {setting}: '{text}' is not {'an' if kind == 'int' else 'a'} {kind}") from None
+    return dataclasses.replace(config, **changes)
+
+
+def diagnose(model, cameras, keypoints, result, joints, landmarks, arrays, betas, args) -> dict:
+    """``--diagnose``: per joint group, after each alignment, the detector's gap per landmark, and the fit with that
+    gap given as fixed offsets (``_truth_diagnosis``)."""
+    import _truth_diagnosis as diagnosis
+
+    rotations = pose_np(model, arrays, np.arange(0))[2]  # (F, 55, 3, 3)
+    cameras = cameras.select(keypoints.camera_names)
+    gaps = diagnosis.landmark_gaps(model, cameras, np.asarray(keypoints.body, np.float64), landmarks, rotations,
+                                   result.landmark_offsets, result.landmarks, CONFIDENT)
+    out = {"joints": diagnosis.joint_diagnosis(result.joints, joints), **gaps}
+    start = time.perf_counter()
+    oracle = smplx_jax.fit(model, cameras, keypoints, args.fit_config,
+                           landmark_offsets=diagnosis.oracle_offsets(gaps, args.fit_config.landmark_offset_landmarks))
+    oracle_metrics = evaluate(oracle.joints, joints, fps=FPS)["groups"]["body"]
+    out["oracle"] = {"mpjpe_mm": oracle_metrics["mpjpe_mm"], "pa_mpjpe_mm": oracle_metrics["pa_mpjpe_mm"],
+                     "shape_mm": shape_error_mm(model, np.asarray(oracle.betas, np.float64), betas)[0],
+                     "stature_fit_m": _measurements()[0](model, np.asarray(oracle.betas, np.float64)).stature_m,
+                     "joints": diagnosis.joint_diagnosis(oracle.joints, joints),
+                     "fit_s": time.perf_counter() - start}
+    return out
+
+
+def print_diagnosis(rows: list[dict]) -> None:
+    """The ``--diagnose`` tables: joints by group and alignment, the landmark gaps over the bodies, the oracle."""
+    import _truth_diagnosis as diagnosis
+    from smplx_jax.landmarks import BODY_LANDMARK_NAMES
+
+    print()
+    print("Where the joint error sits (mm, mean over frames): MPJPE of the 55 joints, of pelvis + 21 body joints, "
+          "then after removing per frame the pelvis offset, the centroid, the rigid motion, one sequence scale "
+          "(true/fit), the similarity (PA); per group; worst joints")
+    groups = list(diagnosis.JOINT_GROUPS)
+    table = []
+    for row in rows:
+        d = row["diagnosis"]["joints"]
+        table.append({"body": row["body"], **{k: d[k] for k in ("mpjpe_mm", "body22_mm", "root_relative_mm",
+                      "centred_mm", "rigid_mm", "scaled_mm", "pa_mm", "scale_true_over_fit")},
+                      **{g: d["groups_mm"][g] for g in groups}, "worst": ", ".join(d["worst"][:3])})
+    print(_common.format_table(table, [
+        ("body", "body", "s"), ("55 joints", "mpjpe_mm", ".1f"), ("body 22", "body22_mm", ".1f"),
+        ("root-free", "root_relative_mm", ".1f"), ("centred", "centred_mm", ".1f"), ("rigid", "rigid_mm", ".1f"),
+        ("scaled", "scaled_mm", ".1f"), ("PA", "pa_mm", ".1f"), ("scale", "scale_true_over_fit", ".3f")]
+        + [(g, g, ".1f") for g in groups] + [("worst", "worst", "s")]))
+    print()
+    print("Detector gap per body landmark (mm, in the true frame of its joint: x the body's left, y up, z forward): "
+          "triangulated detections minus the true mapped landmark, mean over frames and bodies; its spread across "
+          "bodies and over frames (RMS); the fit's learnt offsets (mean over bodies); the fit's landmarks' mean "
+          "distance from the truth")
+    print(_common.format_table(diagnosis.landmark_table([r["diagnosis"] for r in rows], BODY_LANDMARK_NAMES),
+                               diagnosis.LANDMARK_COLUMNS))
+    print()
+    print("Oracle: the same fit with each body's measured mean gap given as fixed landmark offsets")
+    print(_common.format_table([{"body": r["body"], "mpjpe": r["mpjpe_mm"], "shape": r["shape_mm"],
+                                 "stature": r["stature_text"], **{f"o_{k}": v for k, v in
+                                                                  r["diagnosis"]["oracle"].items()
+                                                                  if not isinstance(v, dict)}} for r in rows], [
+        ("body", "body", "s"), ("MPJPE mm", "mpjpe", ".1f"), ("shape mm", "shape", ".1f"),
+        ("stature true/fit", "stature", "s"), ("oracle MPJPE mm", "o_mpjpe_mm", ".1f"),
+        ("oracle PA mm", "o_pa_mpjpe_mm", ".1f"), ("oracle shape mm", "o_shape_mm", ".1f"),
+        ("oracle stature m", "o_stature_fit_m", ".3f")]))
 
 
 def direction_table(models: dict, rows: list[dict]) -> str:
@@ -483,6 +614,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--work", type=Path, default=None, help="folder for the videos and detections (default a "
                         "temporary one, removed at the end)")
     parser.add_argument("--sheet", type=Path, default=None, help="write a contact sheet PNG of the renders")
+    parser.add_argument("--reuse", action="store_true", help="with --work: take each body's videos and detections "
+                        "from an earlier run's work folder where they exist (same --frames and --views)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a FitConfig field for "
+                        "the fit (repeatable; float, int, bool, str), e.g. --set shape_reg_scale=3")
+    parser.add_argument("--diagnose", action="store_true", help="also print where the error sits: joint groups, "
+                        "alignments, the detector's gap per landmark, and a fit given that gap (one more fit per "
+                        "body)")
     parser.add_argument(_cache.FLAG, action="store_true", help=_cache.HELP)
     parser.add_argument("--out", type=Path, default=_common.RESULTS / "rendered_truth.json")
     args = parser.parse_args(argv)
@@ -491,7 +629,14 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"rendered_truth.py: error: --frames {args.frames}: expected at least 3")
     if args.views < 2:
         raise SystemExit(f"rendered_truth.py: error: --views {args.views}: expected at least 2")
+    if args.reuse and args.work is None:
+        raise SystemExit("rendered_truth.py: error: --reuse needs --work DIR (the folder of an earlier run)")
     bodies = [b for b in BODIES if args.bodies is None or b.name in args.bodies]
+    try:
+        args.fit_config = fit_config(args.set)
+    except ValueError as error:
+        raise SystemExit(f"rendered_truth.py: error: {error}") from None
+    config_note = "default FitConfig" + (f" with {', '.join(args.set)}" if args.set else "")
 
     if CACHE:
         _cache.enable()
@@ -504,7 +649,7 @@ def main(argv: list[str] | None = None) -> int:
     _, girth_sensitivity = _measurements()
     sensitivities = {id(m): girth_sensitivity(m) for m in {id(m): m for m in models.values()}.values()}
     print(f"rendered truth: {len(bodies)} bodies, {args.views} views x {args.frames} frames at {IMAGE_SIZE[0]}x"
-          f"{IMAGE_SIZE[1]}; {model_note}; default FitConfig; {_common.describe_machine(info)}", flush=True)
+          f"{IMAGE_SIZE[1]}; {model_note}; {config_note}; {_common.describe_machine(info)}", flush=True)
 
     work = Path(tempfile.mkdtemp(prefix="rendered_truth_")) if args.work is None else args.work
     work.mkdir(parents=True, exist_ok=True)
@@ -527,7 +672,7 @@ def main(argv: list[str] | None = None) -> int:
 
     print()
     print(f"Rendered truth through MediaPipe Holistic, {args.views} views x {args.frames} frames, {IMAGE_SIZE[0]}x"
-          f"{IMAGE_SIZE[1]} px, {model_note}, default FitConfig")
+          f"{IMAGE_SIZE[1]} px, {model_note}, {config_note}")
     print(_common.describe_machine(info))
     table = [{**r, "bars": "-" if r["bars_met"] is None else ("yes" if r["bars_met"] else "no")} for r in rows]
     print(_common.format_table(table, [
@@ -551,10 +696,13 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "benchmark": "rendered truth", "machine": info, "quick": args.quick, "wall_s": elapsed,
         "problem": {"frames": args.frames, "views": args.views, "image_size": IMAGE_SIZE, "fps": FPS,
-                    "focal_range_px": FOCAL_RANGE, "models": model_note, "video_crf": VIDEO_CRF},
+                    "focal_range_px": FOCAL_RANGE, "models": model_note, "video_crf": VIDEO_CRF,
+                    "fit_config": dict(s.partition("=")[::2] for s in args.set)},
         "bars_mm": BARS_MM, "rows": rows,
     }
     print(f"wrote {_common.write_json(result, args.out)}")
+    if args.diagnose:
+        print_diagnosis(rows)
     return 0
 
 
