@@ -33,6 +33,9 @@ URL_TIMEOUT_S = 180.0
 BROWSER_TIMEOUT_S = 60.0
 SETTLE_S = 6.0
 """Seconds the page draws, after its canvas appears, before the screenshot (receiving the scene, WebGL in software)."""
+STILL_INTERVAL_S = 1.5
+STILL_TIMEOUT_S = 60.0
+"""After `SETTLE_S`, captures every `STILL_INTERVAL_S` until two agree (at most `STILL_TIMEOUT_S`): the one kept."""
 
 
 def chromium() -> str | None:
@@ -48,7 +51,8 @@ def free_port() -> int:
 
 def browser_screenshot(browser: str, url: str, size: tuple[int, int], *, settle_s: float = SETTLE_S) -> bytes:
     """PNG bytes of `url` in headless Chromium, driven over the DevTools protocol on a local port: open the page,
-    wait until its 3D canvas exists, let it draw for `settle_s` seconds of real time, capture."""
+    wait until its 3D canvas exists, let it draw for `settle_s` seconds of real time, then capture until two captures
+    `STILL_INTERVAL_S` apart agree (the page is still)."""
     import base64
     import json
     import urllib.request
@@ -98,7 +102,16 @@ def browser_screenshot(browser: str, url: str, size: tuple[int, int], *, settle_
                         raise RuntimeError(f"{url}: no canvas within {BROWSER_TIMEOUT_S:.0f} s")
                     time.sleep(0.2)
                 time.sleep(settle_s)
-                return base64.b64decode(call("Page.captureScreenshot", format="png")["data"])
+                # then until two captures agree: the paused page is still once its fade-in is over, which takes
+                # longer than settle_s where software WebGL shares a loaded machine
+                shot = call("Page.captureScreenshot", format="png")["data"]
+                still_until = time.monotonic() + STILL_TIMEOUT_S
+                while time.monotonic() < still_until:
+                    time.sleep(STILL_INTERVAL_S)
+                    previous, shot = shot, call("Page.captureScreenshot", format="png")["data"]
+                    if shot == previous:
+                        break
+                return base64.b64decode(shot)
         finally:
             process.terminate()
             try:
