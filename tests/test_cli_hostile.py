@@ -30,6 +30,8 @@ OTHER_NAMES = ("north", "east", "south", "west")
 """Camera names of `other_names.json`: the demo's four cameras under names that no camera-pairing rule pairs."""
 FIT_FPS = 60.0
 """Frame rate of the synthetic fit (`fit_kwargs`) and of the videos made to match it."""
+LONG = "x" * 300
+"""A file name part over every usual file system's limit (255 bytes)."""
 
 
 def write_video(path: Path, fps: float, frames: int = 3, size: tuple[int, int] = (64, 48)) -> None:
@@ -315,6 +317,19 @@ CASES = [
     ("demo: --model not a model", "demo --out {o}/d --model {i}/fit.npz", ["fit.npz: missing key 'v_template'"]),
     ("demo: --real, --model not a model", "demo --out {o}/d --real {i}/real --model {i}/fit.npz",
      ["fit.npz: missing key 'v_template'"]),
+    # names over the file system's limit (issue 23): refused before any work, the option and the limit named
+    ("forward: --out name too long", f"forward --out {{o}}/{LONG}.obj", ["--out ", "304 bytes long", "at most 255"]),
+    ("convert: OUT name too long", f"convert {{i}}/calib.json {{o}}/{LONG}.json", ["OUT ", "305 bytes long"]),
+    ("export: --glb name too long", f"export {{i}}/fit.npz --glb {{o}}/{LONG}.glb", ["--glb ", "304 bytes long"]),
+    ("eval: --json name too long", f"eval --fit {{i}}/fit.npz --gt {{i}}/gt.npz --json {{o}}/{LONG}.json",
+     ["--json ", "305 bytes long"]),
+    ("render: --png name too long", "render --fit {i}/fit.npz --calib {i}/calib.json --videos {i}/cam01.mp4 "
+     f"--png {{o}}/{LONG}.png", ["--png ", "304 bytes long"]),
+    ("detect: --out name too long", f"detect {{i}}/cam01.mp4 {{i}}/cam02.mp4 --out {{o}}/{LONG}.npz",
+     ["--out ", "304 bytes long"]),
+    ("fit: --out name too long", f"fit --calib {{i}}/calib.json --keypoints {{i}}/keypoints.npz --out {{o}}/{LONG}",
+     ["--out ", "its file name is 300 bytes long"]),
+    ("batch: --out name too long", f"batch {{i}}/real --out {{o}}/{LONG}", ["--out ", "its file name is 300 bytes long"]),
 ]
 
 
@@ -445,3 +460,97 @@ def test_outputs_beside_inputs_are_not_taken_for_them(tmp_path):
         check_spares_inputs([("--out", tmp_path / "in" / "x.json")], [("--keypoints", tmp_path / "in")])
     check_spares_inputs([("--out", tmp_path / "in" / "fit.npz"), ("--png", None), ("--out", tmp_path / "c.json")],
                         [("--calib", calib), ("--model", None)])
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# The file system refuses mid-run (issue 23): one line naming the path and the reason, exit 2, earlier files intact
+
+
+@pytest.mark.parametrize("error, reason", [(28, "No space left on device"), (13, "Permission denied"),
+                                           (30, "Read-only file system")])
+@pytest.mark.parametrize("where", ["writer", "rename"])
+def test_a_file_system_refusal_mid_write_is_one_line(inputs, tmp_path, monkeypatch, error, reason, where):
+    """convert's write fails with a full disk, a permission taken away or a file system turned read-only, in the
+    writer or at the final rename: the line names the final path (not the temporary one) and the reason; the file
+    that was there keeps its bytes and no temporary file stays."""
+    import os
+
+    import smplx_jax.io._atomic as atomic
+    import smplx_jax.io._calibration as calibration
+
+    out = tmp_path / "c.json"
+    out.write_text("the earlier output")
+    if where == "writer":
+        def refuse(cameras, path, **kwargs):
+            raise OSError(error, reason, str(path))
+        monkeypatch.setattr(calibration, "save_cameras", refuse)
+        import smplx_jax.io
+        monkeypatch.setattr(smplx_jax.io, "save_cameras", refuse)
+    else:
+        def refuse_rename(source, target):
+            raise OSError(error, reason, str(source), str(target))
+        monkeypatch.setattr(atomic.os, "replace", refuse_rename)
+    code, out_text, err = run_cli(["convert", str(inputs / "calib.json"), str(out)])
+    monkeypatch.undo()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith(f"smplx-jax convert: error: {out}") and lines[0].endswith(f": {reason}"), lines[0]
+    assert ".smplx-jax-tmp." not in lines[0], "the final path is named, not the temporary one"
+    assert os.listdir(tmp_path) == ["c.json"] and out.read_text() == "the earlier output"
+
+
+def test_a_name_that_fits_is_written_whatever_the_temporary_prefix(tmp_path):
+    """A 245-character name is legal (the limit is 255 bytes): the temporary name used to add 31 and fail."""
+    name = "m" * 241 + ".obj"
+    code, out, err = run_cli(["forward", "--out", str(tmp_path / name)])
+    assert code == 0, err
+    assert [path.name for path in tmp_path.iterdir()] == [name] and (tmp_path / name).stat().st_size > 1000
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# A caught signal leaves no temporary file (issue 23)
+
+
+@pytest.mark.slow  # a real `smplx-jax render` process (imports, poses the model: ~10-30 s)
+@pytest.mark.parametrize("signal_name, code", [("SIGTERM", 143), ("SIGINT", 130)])
+def test_render_stopped_by_a_signal_leaves_no_temporary(tmp_path, signal_name, code):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from fit_rig import make_rig
+    from smplx_jax.viz import VideoWriter
+
+    frames = 150
+    rig = make_rig(tmp_path, num_frames=frames, fps=30.0)
+    videos = []
+    for name in rig["cameras"].names:
+        videos.append(tmp_path / f"{name}.mp4")
+        with VideoWriter(videos[-1], 30.0) as writer:
+            for frame in range(frames):
+                writer.write(np.full((480, 270, 3), frame % 200, np.uint8))
+    out = tmp_path / "out"
+    out.mkdir()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "smplx_jax.cli", "render", "--fit", str(rig["fit"]), "--calib", str(rig["calib"]),
+         "--videos", *map(str, videos), "--out", str(out / "o.mp4"), "--workers", "1"],
+        stderr=subprocess.PIPE, text=True, env={**os.environ, "SMPLX_JAX_CACHE": "off"})
+    try:
+        deadline = time.monotonic() + 120
+        while not any(path.name.startswith(".smplx-jax-tmp.") for path in out.iterdir()):
+            assert process.poll() is None, process.communicate()[1]
+            assert time.monotonic() < deadline, "render never began writing"
+            time.sleep(0.02)
+        time.sleep(0.5)  # inside the encoding loop
+        process.send_signal(getattr(signal, signal_name))
+        err = process.communicate(timeout=60)[1]
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == code, err
+    assert list(out.iterdir()) == [], "neither the video nor its temporary file is left"
+    lines = [line for line in err.splitlines() if line.strip() and "render" in line and "frames" not in line]
+    assert lines[-1].startswith("smplx-jax render: interrupted"), err

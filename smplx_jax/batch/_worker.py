@@ -17,7 +17,7 @@ from pathlib import Path
 
 from smplx_jax.batch._manifest import DONE, FAILED, Record, now
 from smplx_jax.batch._sessions import Session
-from smplx_jax.io import temporary_path, temporary_target
+from smplx_jax.io import is_temporary_for, temporary_path
 
 Job = Callable[[Session, Path], dict]
 """``job(session, folder) -> {"quality": str | None, "seconds": {...}}``: processes one session and writes its
@@ -28,7 +28,7 @@ def partial_folders(out: Path, session: str) -> list[Path]:
     final = Path(out) / session
     if not final.parent.is_dir():
         return []
-    return sorted(p for p in final.parent.iterdir() if p.is_dir() and temporary_target(p) == final.name)
+    return sorted(p for p in final.parent.iterdir() if p.is_dir() and is_temporary_for(p, final.name))
 
 
 def remove_partial(out: Path, session: str) -> int:

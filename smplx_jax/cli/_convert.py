@@ -19,11 +19,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from smplx_jax.cli._pipeline import check_out_file, check_spares_inputs
+    from smplx_jax.cli._pipeline import check_name_length, check_out_file, check_spares_inputs
     from smplx_jax.io import load_cameras, save_cameras
     from smplx_jax.io._calib_easymocap import EXTRINSICS_NAME, INTRINSICS_NAME, easymocap_folder
     from smplx_jax.io._calibration import calibration_format
 
+    check_name_length(args.out, "OUT")  # before anything looks at OUT (a stat of such a name fails)
     if (args.format or calibration_format(args.out)) == "easymocap":  # two files in the folder OUT (or OUT's)
         folder = easymocap_folder(args.out)
         # an existing folder must take the files; a new one is made in an existing, writable folder

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import signal
 import sys
+import threading
 from types import ModuleType
 
 COMMANDS = ("demo", "detect", "fit", "run", "batch", "eval", "render", "view", "forward", "export", "convert")
@@ -30,17 +33,60 @@ def _available_commands() -> dict[str, ModuleType]:
     return available
 
 
+class Stopped(KeyboardInterrupt):
+    """The command was stopped by SIGTERM (raised in the main thread, so that every ``finally`` runs: temporary files
+    are removed, workers stopped)."""
+
+    exit_code = 128 + signal.SIGTERM
+    """The shell's code for a process ended by SIGTERM (143)."""
+
+
+@contextlib.contextmanager
+def _signals_end_cleanly():
+    """While inside: SIGTERM raises `Stopped` (instead of ending the process where it stands); on the way out, by
+    any exception, the temporary files of this process's atomic writes are removed."""
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        def stop(signum, frame):
+            raise Stopped("stopped by SIGTERM")
+
+        previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+        atomic = sys.modules.get("smplx_jax.io._atomic")  # not imported: no temporary file was made
+        if atomic is not None:
+            atomic.remove_own_temporaries()
+
+
+def os_error_line(error: OSError) -> str:
+    """One line for an OSError: our own message, or the file system's reason with the path(s) it names."""
+    if error.errno is None or not error.strerror:
+        return str(error)
+    if error.filename is None:
+        return error.strerror
+    paths = f"{error.filename} -> {error.filename2}" if error.filename2 is not None else f"{error.filename}"
+    return f"{paths}: {error.strerror}"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; returns the exit code (0 success, 2 bad input, 130 interrupted, 143 stopped by SIGTERM)."""
+    """Run the CLI; returns the exit code (0 success, 2 bad input or a refusal of the file system, 130 interrupted,
+    143 stopped by SIGTERM)."""
     available = _available_commands()
     parser = _build_parser(available)
     args = parser.parse_args(argv)
     try:
-        return int(available[args.command].run(args) or 0)
-    except (ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as error:
+        with _signals_end_cleanly():
+            return int(available[args.command].run(args) or 0)
+    except ValueError as error:
         print(f"smplx-jax {args.command}: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as error:  # Ctrl-C, or SIGTERM where a command turns it into a KeyboardInterrupt
+    except OSError as error:  # a missing file, a name too long, no space left, permission refused
+        print(f"smplx-jax {args.command}: error: {os_error_line(error)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as error:  # Ctrl-C, or SIGTERM (`Stopped`, detection's own `Terminated`)
         detail = f" ({error})" if str(error) else ""
         print(f"smplx-jax {args.command}: interrupted{detail}", file=sys.stderr)
         return int(getattr(error, "exit_code", 130))

@@ -33,6 +33,7 @@ def check_out_dir(out: Path, *, option: str = "--out") -> None:
     Raises ValueError naming the option when ``out`` (or a folder above it) is a file, or when it cannot be
     created or written to.
     """
+    check_name_length(out, option)
     for parent in (out, *out.parents):
         if parent.exists():
             if not parent.is_dir():
@@ -56,6 +57,7 @@ def check_out_file(path: Path, option: str) -> None:
     """
     path = Path(path)
     folder = path.parent
+    check_name_length(path, option)
     if path.is_dir():
         raise IsADirectoryError(f"{option} {path}: is a directory; expected a file name")
     above = next(above for above in (folder, *folder.parents) if above.exists() or above == above.parent)
@@ -112,6 +114,20 @@ def _clash(output: Path, source: Path) -> str | None:
     if in_real.is_dir() and in_real in out_real.parents:
         return "lies inside"
     return None
+
+
+def check_name_length(path: Path, option: str) -> None:
+    """ValueError naming the option when a part of ``path`` (its file name, a folder) is longer than the file system
+    takes (checked first: `Path.exists` itself fails on such a name)."""
+    from smplx_jax.io._atomic import name_max
+
+    limit = name_max(path.parent)
+    for part in path.parts:
+        size = len(os.fsencode(part))
+        if size > limit:
+            what = "its file name" if part == path.name else f"its part {part[:12]}...{part[-12:]}"
+            raise ValueError(f"{option} {path}: {what} is {size} bytes long; the file system takes names of at "
+                             f"most {limit} bytes")
 
 
 def _probe_write(folder: Path) -> None:

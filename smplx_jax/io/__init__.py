@@ -5,7 +5,8 @@ because ``load_keypoints`` returns it.
 """
 
 from smplx_jax.io._animated_glb import save_animated_glb
-from smplx_jax.io._atomic import TEMP_PREFIX, atomic_write, temporary_path, temporary_target
+from smplx_jax.io._atomic import (TEMP_PREFIX, atomic_write, is_temporary_for, remove_own_temporaries, temporary_path,
+                                  temporary_target)
 from smplx_jax.io._bvh import save_bvh
 from smplx_jax.io._calibration import load_cameras, save_cameras
 from smplx_jax.io._fit_exports import (load_fit_model, save_fit_bvh, save_fit_glb, save_fit_joints_trc,
@@ -23,6 +24,8 @@ __all__ = [
     "OpenPoseRead",
     "TEMP_PREFIX",
     "atomic_write",
+    "is_temporary_for",
+    "remove_own_temporaries",
     "temporary_path",
     "temporary_target",
     "camera_key",
