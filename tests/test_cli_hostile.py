@@ -554,3 +554,26 @@ def test_render_stopped_by_a_signal_leaves_no_temporary(tmp_path, signal_name, c
     assert list(out.iterdir()) == [], "neither the video nor its temporary file is left"
     lines = [line for line in err.splitlines() if line.strip() and "render" in line and "frames" not in line]
     assert lines[-1].startswith("smplx-jax render: interrupted"), err
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# tools/viewer_screenshot.py refuses in one line (issue 23)
+
+
+@pytest.mark.parametrize("extra, fragment", [((), "chromium is not installed"),
+                                             (("--size", "12"), "--size '12': expected WxH")])
+def test_viewer_screenshot_without_chromium_is_one_line(inputs, tmp_path, extra, fragment):
+    import os
+    import subprocess
+    import sys
+
+    tool = Path(__file__).resolve().parents[1] / "tools" / "viewer_screenshot.py"
+    bare = tmp_path / "bin"  # a PATH with python and no browser
+    bare.mkdir()
+    (bare / "python").symlink_to(sys.executable)
+    result = subprocess.run([sys.executable, str(tool), str(inputs / "fit.npz"), str(tmp_path / "s.png"), *extra],
+                            capture_output=True, text=True, timeout=120, env={**os.environ, "PATH": str(bare)})
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    assert lines[0].startswith("viewer_screenshot: error: ") and fragment in lines[0], lines[0]
+    assert not (tmp_path / "s.png").exists()

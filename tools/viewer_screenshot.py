@@ -170,8 +170,19 @@ def main() -> int:
     argv = sys.argv[1:]
     extra = argv[argv.index("--") + 1 :] if "--" in argv else []
     args = parser.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
-    width, height = (int(v) for v in args.size.lower().split("x"))
-    url = screenshot_viewer(args.fit, args.out, size=(width, height), extra=tuple(extra))
+    try:
+        size = args.size.lower().split("x")
+        if len(size) != 2 or not all(part.strip().isdigit() and int(part) > 0 for part in size):
+            raise ValueError(f"--size {args.size!r}: expected WxH in pixels, e.g. 1280x800")
+        if chromium() is None:  # before the viewer starts
+            raise RuntimeError(f"chromium is not installed (looked for {CHROMIUM!r} and 'chromium-browser' on PATH; "
+                               "apt-get install chromium)")
+        if not args.fit.is_file():
+            raise FileNotFoundError(f"{args.fit}: fit file not found")
+        url = screenshot_viewer(args.fit, args.out, size=(int(size[0]), int(size[1])), extra=tuple(extra))
+    except (RuntimeError, ValueError, OSError) as error:
+        print(f"viewer_screenshot: error: {error}", file=sys.stderr)
+        return 2
     print(f"wrote {args.out} (screenshot of {url})")
     return 0
 
