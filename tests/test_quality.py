@@ -188,7 +188,7 @@ def test_a_view_left_out_everywhere_is_unusable_and_in_most_frames_follows_someo
 def test_an_implausible_shape_and_a_hidden_stretch_are_flagged():
     """A shape outside the population (|beta| beyond the chi-square quantile, though no coefficient is beyond 4)
     is poor and names the girths that are off; a 12-frame stretch of one view whose detections disagree with the
-    fit is listed whatever the median over frames says (a note while few, poor above a quarter of the frames)."""
+    fit is listed whatever the median over frames says (a note: the verdict is the view's and the fit's)."""
     from smplx_jax.fitting import assess_fit
     from smplx_jax.model import ShapeAssessment, body_measurements
 
@@ -212,6 +212,7 @@ def test_an_implausible_shape_and_a_hidden_stretch_are_flagged():
     warning = next(w for w in quality.warnings if w.code == "detections_disagree")
     assert warning.severity == "note" and quality.verdict == "good"
     assert "camera 'b' frames 63-65, 80, 91" in warning.message, warning.message
-    disagreeing[1, 8:20] = True  # 17 of 40 frames
-    quality = assess_fit(**common, betas=np.zeros(10), disagreeing=disagreeing)
-    assert [w.severity for w in quality.warnings if w.code == "detections_disagree"] == ["poor"]
+    disagreeing[1, 8:20] = True  # 17 of 40 frames: still a note (the robust loss let them go; the view agrees
+    quality = assess_fit(**common, betas=np.zeros(10), disagreeing=disagreeing)  # elsewhere and is never left out)
+    assert [w.severity for w in quality.warnings if w.code == "detections_disagree"] == ["note"]
+    assert "(17 of 40)" in str(quality) and quality.verdict == "good"

@@ -22,7 +22,8 @@ outputs and says so:
 - **Detections against the fit**: the view-frames where a third or more of the confident body landmarks lie beyond
   `QualityLimits.disagree_scale` robust scales from the fit (the robust loss has let them go: a detector that
   mirrored part of the body, followed someone else or lost a limb), listed as stretches per view, whatever a median
-  over the frames says; a note while they are few, "poor" above `QualityLimits.disagree_poor` of a view's frames.
+  over the frames says: a note (the robust loss has already let them go; a view out of agreement in most frames is
+  judged by the check above, and a view whose error is large throughout by the reprojection check).
 - **Frames**: the fraction of frames interpolated because too few views saw the torso, and non-finite joints.
 
 Each check gives a `QualityWarning` with a code from `WARNING_CODES` and a severity, "poor" (usable with care) or
@@ -103,8 +104,6 @@ class QualityLimits:
     """... and a view-frame where this share of its confident body landmarks (11-32) are let go disagrees with the
     fit. Measured on the shared real sequence (4 views): cam02 frames 10, 36-37, 60-65, 67-68 (its partly mirrored
     stretch), cam03 81-89 (5 frames); no other view-frame reaches 0.28."""
-    disagree_poor: float = 0.25
-    """A view whose disagreeing frames exceed this fraction of its frames makes the fit poor (fewer: a note)."""
     interpolated_poor: float = 0.2
     """Fraction of frames interpolated (torso seen by fewer than two views) above which the fit is poor."""
     interpolated_unusable: float = 0.5
@@ -128,7 +127,7 @@ class QualityLimits:
 
     def __post_init__(self):
         fractions = ("left_out_poor", "left_out_unusable", "interpolated_poor", "interpolated_unusable",
-                     "disagree_share", "disagree_poor", "other_subject_share", "reprojection_poor",
+                     "disagree_share", "other_subject_share", "reprojection_poor",
                      "reprojection_unusable")
         check_record(self, {**{name: (0.0, 1.0) for name in fractions}, "betas_quantile": (0.5, 1.0 - 1e-12)})
 
@@ -396,9 +395,9 @@ def assess_fit(*, reprojection_error_px: np.ndarray, body_size_px: np.ndarray, b
             frames = np.flatnonzero(disagreeing[c])
             if not len(frames):
                 continue
-            share = len(frames) / disagreeing.shape[1]
-            warn("detections_disagree", POOR if share > limits.disagree_poor else NOTE,
-                 f"camera {name!r} frames {frame_runs_text(numbers[frames])}: detections disagree with the fit "
+            warn("detections_disagree", NOTE,
+                 f"camera {name!r} frames {frame_runs_text(numbers[frames])} ({len(frames)} of {len(numbers)}): "
+                 f"detections disagree with the fit "
                  f"(partly mirrored, another person, or a limb lost?); down-weighted by the robust loss")
 
     # frames
