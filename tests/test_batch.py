@@ -287,3 +287,88 @@ def test_cli_errors_are_one_line(tmp_path, root):
     assert code == 2 and "--workers 0: expected at least 1" in err
     assert "Traceback" not in err
 
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# No child outlives the command (issue 23): a real `smplx-jax batch` process, its children read from /proc
+
+
+def _children(pid: int) -> set[int]:
+    """Every live descendant of ``pid`` (zombies not counted), read from /proc."""
+    parents: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[0] != "Z":
+                parents[int(entry.name)] = int(fields[1])
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def _alive(pids: set[int]) -> set[int]:
+    alive = set()
+    for pid in pids:
+        try:
+            state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            alive.add(pid)
+    return alive
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+@pytest.mark.slow  # starts a real batch (spawn worker importing JAX): ~15-30 s
+@pytest.mark.parametrize("signal_name", ["SIGKILL", "SIGTERM"])
+def test_batch_workers_end_with_the_command(root, tmp_path, signal_name):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "out"
+    process = subprocess.Popen([sys.executable, "-m", "smplx_jax.cli", "batch", str(root), "--out", str(out),
+                                "--engine", "local", "--workers", "1", "--only", "lab/s00", *FIT_ARGS],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "SMPLX_JAX_CACHE": "off"})
+    try:
+        deadline = time.monotonic() + 120
+        while True:  # the spawn worker has started its session (its temporary folder is there)
+            children = _children(process.pid)
+            started = out.is_dir() and any(p.name.startswith(".smplx-jax-tmp.") for p in (out / "lab").glob("*")) \
+                if (out / "lab").is_dir() else False
+            if started and any("multiprocessing" in _cmdline(pid) for pid in children):
+                break
+            assert process.poll() is None, process.communicate()[1]
+            assert time.monotonic() < deadline, "the batch worker never started its session"
+            time.sleep(0.1)
+        children = _children(process.pid)
+        assert any("spawn_main" in _cmdline(pid) for pid in children), [_cmdline(pid) for pid in children]
+        process.send_signal(getattr(signal, signal_name))
+        err = process.communicate(timeout=60)[1]
+        deadline = time.monotonic() + 15
+        while _alive(children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = _alive(children)
+    finally:
+        for pid in _alive(_children(process.pid)) | ({process.pid} if process.poll() is None else set()):
+            os.kill(pid, signal.SIGKILL)
+        process.wait()
+    assert not left, f"alive after the batch ended: {[_cmdline(pid) for pid in left]}"
+    if signal_name == "SIGTERM":
+        assert process.returncode == 143 and "smplx-jax batch: interrupted" in err, err
+        assert not [p for p in out.rglob("*") if p.name.startswith(".smplx-jax-tmp.")], "the session's temporary " \
+            "folder is removed"
+        assert "lab/s00" not in read_manifest(out) or read_manifest(out)["lab/s00"].status != DONE

@@ -12,7 +12,9 @@ progress line (sessions done, rate, time left).
 - **The local pool** (``concurrent.futures.ProcessPoolExecutor``, started by spawning), the default where Ray is
   not installed: the same manifest, with at most ``workers`` sessions in flight. When a worker dies the pool
   breaks: every session in flight then is retried once in a new pool (an innocent bystander of a crash counts an
-  attempt too).
+  attempt too). Workers end with the command however it ends (``_worker.die_with_parent``: SIGKILL from the kernel
+  when the command dies, SIGKILL included); a stopped command (SIGTERM, Ctrl-C) ends them at once and removes the
+  temporary folders of the sessions they were running.
 
 The JAX compilation cache folder (``cache_dir``, or ``SMPLX_JAX_CACHE``) is passed to every task, so that workers
 on shared storage compile each program shape once between them.
@@ -31,12 +33,14 @@ from pathlib import Path
 from smplx_jax._progress import Progress
 from smplx_jax.batch._manifest import DONE, FAILED, Record, now, read_manifest, write_manifest
 from smplx_jax.batch._sessions import Session
-from smplx_jax.batch._worker import Job, error_line, remove_partial, run_session
+from smplx_jax.batch._worker import Job, die_with_parent, error_line, remove_partial, run_session
 
 ENGINES = ("auto", "ray", "local")
 """``auto``: Ray where it is installed, else the local pool."""
 MAX_RETRIES = 1
 """Retries of a session whose worker died (its first attempt plus this many)."""
+STOP_GRACE_S = 2.0
+"""Seconds a stopped batch gives its pool's workers to end after SIGTERM before they are killed."""
 OBJECT_STORE_BYTES = 256 * 2**20
 """Object store of the local Ray instance: tasks pass only paths and small records."""
 
@@ -193,10 +197,10 @@ def _run_on_pool(sessions: list[Session], job: Job, out: Path, record: Callable[
     attempts = {session.name: 0 for session in sessions}
     while queue:
         crashed: list[Session] = []
-        with concurrent.futures.ProcessPoolExecutor(max_workers=min(workers, len(queue)),
-                                                    mp_context=context) as pool:
-            running: dict[concurrent.futures.Future, Session] = {}
-
+        pool = concurrent.futures.ProcessPoolExecutor(max_workers=min(workers, len(queue)), mp_context=context,
+                                                      initializer=die_with_parent, initargs=(os.getpid(),))
+        running: dict[concurrent.futures.Future, Session] = {}
+        try:
             def submit() -> None:
                 while queue and len(running) < workers:
                     session = queue.pop()
@@ -224,8 +228,28 @@ def _run_on_pool(sessions: list[Session], job: Job, out: Path, record: Callable[
                     running.clear()
                     break
                 submit()
+        except BaseException:  # stopped (SIGTERM, Ctrl-C) or the driver failed: no worker outlives the command
+            _stop_pool(pool)
+            for session in running.values():
+                remove_partial(out, session.name)
+            raise
+        pool.shutdown(wait=True)
         for session in crashed:
             if attempts[session.name] > MAX_RETRIES:
                 record(_died(session, out, attempts[session.name], "its process ended abruptly"))
             else:
                 queue.append(session)
+
+
+def _stop_pool(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    """End the pool's worker processes now (SIGTERM, then SIGKILL after `STOP_GRACE_S`) and let the pool go."""
+    processes = list(getattr(pool, "_processes", {}).values())  # the executor has no public way to stop them
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(STOP_GRACE_S)
+        if process.is_alive():
+            process.kill()
+            process.join()
+    pool.shutdown(wait=False, cancel_futures=True)
