@@ -59,7 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "videos, a calibration beside the folder, else --calib)")
     parser.add_argument("--person", default=None, metavar="best|N",
                         help="with a JSON folder: which detected person (default: index 0 in Pose2Sim's "
-                             "pose-associated folders, else best: the largest summed confidence per frame)")
+                             "pose-associated folders; with several people per file elsewhere, the person "
+                             "associated across views by the calibration in the most views, N: the N-th so "
+                             "associated; best: the largest summed confidence per frame and camera, unassociated)")
     parser.add_argument("--out", required=True, type=Path, help="output folder (created if needed)")
     parser.add_argument("--frames", default=None, metavar="A:B",
                         help="fit keypoint frames A..B-1 (either end optional; default all)")
@@ -138,7 +140,8 @@ def run(args: argparse.Namespace) -> int:
     config = fit_config(args)
     gender = gender_option(args)  # a bad --gender fails before the inputs are read
     cameras, keypoints, start = load_inputs(args.calib, args.keypoints, frames=args.frames, cameras=args.cameras,
-                                            by_order=args.by_order, folder_options=folder_options(args))
+                                            by_order=args.by_order, folder_options=folder_options(args),
+                                            body_confidence=config.body_confidence_threshold)
     check_out_dir(args.out)
     model = smplx_jax.load_model(args.model, gender=gender)
     offsets = load_landmark_offsets(args.landmarks_from, model)

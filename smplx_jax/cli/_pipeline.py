@@ -155,25 +155,59 @@ def select_cameras(cameras, keypoints, text: str | None, *, source: Path):
 
 
 def load_inputs(calib: Path, keypoints_path: Path, *, frames: str | None = None, cameras: str | None = None,
-                by_order: bool = False, command: str = "fit", folder_options: dict | None = None):
-    """(cameras, keypoints, first frame) for a fit: loaded, paired, the frames (``"A:B"``) and cameras selected.
+                by_order: bool = False, command: str = "fit", folder_options: dict | None = None,
+                body_confidence: float | None = None):
+    """(cameras, keypoints, first frame) for a fit: loaded, paired, the frames (``"A:B"``) and cameras selected;
+    with ``body_confidence`` (the config's body threshold), keypoints whose torso no two views see are refused at
+    once (`check_torso_seen`).
     ``folder_options`` go to the reader of a JSON keypoint folder (layout, fps, image_size, person); the calibration's
-    image sizes serve that reader when nothing beside the folder records them. How a folder was read (layout,
-    person) is printed."""
-    from smplx_jax.io import load_cameras, load_keypoints
+    image sizes serve that reader when nothing beside the folder records them; a folder with several people per
+    file (not Pose2Sim-associated) has its person associated across views with the paired calibration. How a folder
+    was read (layout, person) is printed."""
+    from smplx_jax.io import associate_people, load_cameras, load_keypoints
     from smplx_jax.io._openpose import read_openpose
 
     calibration = load_cameras(calib)
+    paired = None
     if Path(keypoints_path).is_dir():
         read = read_openpose(keypoints_path, calibration=calibration, **(folder_options or {}))
+        if read.candidates is not None:
+            paired = fit_cameras(calibration, read.keypoints, by_order=by_order, command=command)
+            read = associate_people(read, paired, person=(folder_options or {}).get("person", "auto"))
         print(read.describe())
         keypoints = read.keypoints
     else:
         keypoints = load_keypoints(keypoints_path, **(folder_options or {}))
     start, stop = parse_frames(frames, keypoints.num_frames)
-    calibration = fit_cameras(calibration, keypoints, by_order=by_order, command=command)
+    calibration = paired if paired is not None else fit_cameras(calibration, keypoints, by_order=by_order,
+                                                                 command=command)
     calibration, keypoints = select_cameras(calibration, keypoints, cameras, source=keypoints_path)
-    return calibration, keypoints.select_frames(start, stop), start
+    keypoints = keypoints.select_frames(start, stop)
+    if body_confidence is not None:
+        check_torso_seen(keypoints, body_confidence, source=keypoints_path)
+    return calibration, keypoints, start
+
+
+TORSO_LANDMARKS = (11, 12, 23, 24)
+"""MediaPipe body landmarks of the torso (shoulders, hips) that the fit's start places the body from
+(``smplx_jax.fitting._start.TORSO``)."""
+
+
+def check_torso_seen(keypoints, min_confidence: float, *, source) -> None:
+    """Refuse at once keypoints in which no frame has a torso landmark seen by two views above ``min_confidence``.
+
+    A necessary condition of the fit's own check (``fitting.prepare``: the torso triangulated in some frame), made
+    on the body array alone before any per-frame work: 100,000 empty frames are refused in a second instead of after
+    minutes of triangulation. ValueError naming the file."""
+    import numpy as np
+
+    torso = np.asarray(keypoints.body)[:, :, list(TORSO_LANDMARKS), 2]
+    confident = np.isfinite(torso) & (torso > min_confidence)  # (C, F, 4), as triangulate counts them
+    if not (confident.sum(axis=0) >= 2).any():
+        raise ValueError(f"{source}: no frame has the torso (shoulders and hips) seen by two or more views with "
+                         f"confidence above {min_confidence} (of {keypoints.num_frames} frames, "
+                         f"{keypoints.num_cameras} views); nothing to fit (check that the calibration matches the "
+                         "videos)")
 
 
 def load_landmark_offsets(path: Path | None, model):

@@ -5,6 +5,7 @@ because ``load_keypoints`` returns it.
 """
 
 from smplx_jax.io._animated_glb import save_animated_glb
+from smplx_jax.io._association import Association, associate, associate_people
 from smplx_jax.io._atomic import (TEMP_PREFIX, atomic_write, is_temporary_for, remove_own_temporaries, temporary_path,
                                   temporary_target)
 from smplx_jax.io._bvh import save_bvh
@@ -20,9 +21,12 @@ from smplx_jax.io._trc import save_trc
 from smplx_jax.landmarks import Keypoints
 
 __all__ = [
+    "Association",
     "Keypoints",
     "OpenPoseRead",
     "TEMP_PREFIX",
+    "associate",
+    "associate_people",
     "atomic_write",
     "is_temporary_for",
     "remove_own_temporaries",

@@ -72,6 +72,10 @@ class OpenPoseRead:
     """Most people found in one file."""
     left_out: tuple[Path, ...]
     """JSON files that are not frame files (named unlike the rest of their folder)."""
+    candidates: tuple[tuple[tuple[dict[str, np.ndarray], ...], ...], ...] | None = None
+    """When files hold several people and the folder is not Pose2Sim's `pose-associated/` (nor `person="best"`):
+    per camera, per frame, every person present, in the file's order, as Holistic parts (`to_holistic`), for
+    `smplx_jax.io.associate_people` to choose across views; None otherwise."""
 
     def describe(self) -> str:
         """One line: the folder, layout and why, person."""
@@ -326,6 +330,7 @@ def read_openpose(folder, *, fps: float | None = None, image_size=None, camera_n
         chosen, reason = choose_layout(num_keypoints, poses, where=str(pose_folder),
                                        pose_model=_pose_model(pose_folder.parent))
     most = max(sum(entry is not None for entry in in_frame or ()) for per_frame in people for in_frame in per_frame)
+    asked = person
     if person == "auto":
         person = 0 if pose_folder.name == ASSOCIATED_FOLDER else "best"
         why = "first associated person, as Pose2Sim's person association ordered them" if person == 0 else \
@@ -342,6 +347,11 @@ def read_openpose(folder, *, fps: float | None = None, image_size=None, camera_n
             chosen_person = _choose(in_frame, person) if in_frame is not None else None
             holistic.append(to_holistic(chosen_person, chosen) if chosen_person is not None else empty)
         per_camera.append({part: np.stack([f[part] for f in holistic]) for part in PART_SIZES})
+    candidates = None
+    if most > 1 and pose_folder.name != ASSOCIATED_FOLDER and asked != "best":
+        candidates = tuple(tuple(() if in_frame is None else tuple(to_holistic(p, chosen) for p in in_frame
+                                                                     if p is not None) for in_frame in per_frame)
+                           for per_frame in people)
     if lacking:
         LOG.warning(f"{pose_folder}: frames missing in some cameras, read as misses: " +
                     "; ".join(f"{name} lacks {len(lack)} (numbers {lack[:5]}{'...' if len(lack) > 5 else ''})"
@@ -359,7 +369,7 @@ def read_openpose(folder, *, fps: float | None = None, image_size=None, camera_n
     keypoints = Keypoints(camera_names=tuple(names), fps=float(fps), image_size=size,
                           **{part: np.stack([cam[part] for cam in per_camera]) for part in PART_SIZES})
     return OpenPoseRead(keypoints=keypoints, folder=pose_folder, layout=chosen, layout_reason=reason,
-                        person=described, people=most, left_out=tuple(left_out))
+                        person=described, people=most, left_out=tuple(left_out), candidates=candidates)
 
 
 def _calibration_sizes(calibration, names: list[str]) -> np.ndarray | None:
