@@ -449,7 +449,8 @@ def read_frame(path: Path, index: int) -> np.ndarray:
 
 
 def fit_config(settings: list[str]) -> "smplx_jax.FitConfig":
-    """The default FitConfig with ``FIELD=VALUE`` settings (``--set``): float, int, bool and str fields."""
+    """The default FitConfig with ``FIELD=VALUE`` settings (``--set``): float, int, bool and str fields, tuples
+    comma-separated (``body_keypoint_weights=0.5,0.2,...``)."""
     config = smplx_jax.FitConfig()
     kinds = {field.name: str(field.type) for field in dataclasses.fields(config)}
     changes: dict = {}
@@ -465,9 +466,12 @@ def fit_config(settings: list[str]) -> "smplx_jax.FitConfig":
                 changes[name] = text.lower() in ("true", "1")
             elif kind in ("float", "int", "str"):
                 changes[name] = {"float": float, "int": int, "str": str}[kind](text)
+            elif kind in ("tuple[float, ...]", "tuple[int, ...]"):  # comma-separated
+                item = float if "float" in kind else int
+                changes[name] = tuple(item(part) for part in text.split(",") if part.strip())
             else:
-                raise ValueError(f"--set {setting}: FitConfig.{name} is {kind}; --set takes float, int, bool and "
-                                 "str fields")
+                raise ValueError(f"--set {setting}: FitConfig.{name} is {kind}; --set takes float, int, bool, str "
+                                 "and comma-separated tuple fields")
         except ValueError as error:
             if str(error).startswith("--set"):
                 raise
@@ -617,7 +621,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reuse", action="store_true", help="with --work: take each body's videos and detections "
                         "from an earlier run's work folder where they exist (same --frames and --views)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a FitConfig field for "
-                        "the fit (repeatable; float, int, bool, str), e.g. --set shape_reg_scale=3")
+                        "the fit (repeatable; float, int, bool, str, tuples comma-separated), e.g. --set "
+                        "shape_reg_scale=3")
     parser.add_argument("--diagnose", action="store_true", help="also print where the error sits: joint groups, "
                         "alignments, the detector's gap per landmark, and a fit given that gap (one more fit per "
                         "body)")
