@@ -40,8 +40,14 @@ class FitConfig:
     body_keypoint_weights: tuple[float, ...] = DEFAULT_BODY_WEIGHTS
     """Per-keypoint weights of the 33 body landmarks."""
     face_landmarks: str = "ibug"
-    """Which face landmarks enter the face residual: 'ibug' (the 51 iBUG-68 correspondences, fast) or 'all' (every
-    mapped landmark of the 478)."""
+    """Which face landmarks enter the face residual: 'ibug' (the 51 iBUG-68 correspondences) or 'all' (every
+    mapped landmark of the 478; each weighs ``face_weight``, so the face term weighs about 9x more). 'ibug' is the
+    default because 'all' costs about twice the time: on the reference case (4 views, 100 frames, body + hands +
+    face, synthetic; ``benchmarks/face_landmarks.py``, 2-core CPU) the steady fit took 1.9x the CPU time (2.1x the
+    wall time), the first call 1.25x and the peak memory 1.28x (+360 MB), which would take that case from about 38
+    to about 20 frames/s (below the 30 frames/s bar); in exchange the face error fell from 1.80 to 1.27 mm (the 51
+    face landmarks) and from 1.85 to 1.26 mm (the 943 face-mesh vertices), the body unchanged (4.1 mm). Choose
+    'all' where the face matters and the detector sees it well."""
     robust_loss: str = "cauchy"
     """'cauchy' (rho(s) = sigma^2 log(1 + s / sigma^2)), 'geman_mcclure' (rho(s) = sigma^2 s / (sigma^2 + s)) or
     'l2'; applied per keypoint and view as IRLS weights."""
