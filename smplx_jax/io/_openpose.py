@@ -348,7 +348,7 @@ def read_openpose(folder, *, fps: float | None = None, image_size=None, camera_n
             holistic.append(to_holistic(chosen_person, chosen) if chosen_person is not None else empty)
         per_camera.append({part: np.stack([f[part] for f in holistic]) for part in PART_SIZES})
     candidates = None
-    if most > 1 and pose_folder.name != ASSOCIATED_FOLDER and asked != "best":
+    if most > 1 and asked != "best":  # Pose2Sim's own association is checked too: it can pair other people
         candidates = tuple(tuple(() if in_frame is None else tuple(to_holistic(p, chosen) for p in in_frame
                                                                      if p is not None) for in_frame in per_frame)
                            for per_frame in people)
