@@ -366,14 +366,14 @@ def test_windows_are_continuous_at_the_seams(model, body_sequence):
     (dict(body_keypoint_weights=(1.0,) * 32), r"body_keypoint_weights: 32 values, expected 33"),
     (dict(face_landmarks="dense"), r"face_landmarks: 'dense', expected 'ibug' or 'all'"),
     (dict(robust_loss="huber"), r"robust_loss: 'huber', expected cauchy, geman_mcclure or l2"),
-    (dict(iterations=0), r"iterations: 0, expected a positive integer"),
-    (dict(init_iterations=-1), r"init_iterations: -1, expected a positive integer"),
-    (dict(cg_iterations=0), r"cg_iterations: 0, expected a positive integer"),
-    (dict(window=0), r"window: 0, expected a positive integer"),
+    (dict(iterations=0), r"iterations: 0 found, expected a finite whole number >= 1"),
+    (dict(init_iterations=-1), r"init_iterations: -1 found, expected a finite whole number >= 1"),
+    (dict(cg_iterations=0), r"cg_iterations: 0 found, expected a finite whole number >= 1"),
+    (dict(window=0), r"window: 0 found, expected a finite whole number >= 2"),
     (dict(window=8, window_overlap=4), r"window_overlap: 4, expected 0\.\.3"),
     (dict(window_overlap=-1), r"window_overlap: -1"),
-    (dict(hand_weight=-0.5), r"hand_weight: -0\.5, expected a non-negative number"),
-    (dict(robust_scale_px=-1.0), r"robust_scale_px: -1\.0, expected a non-negative number"),
+    (dict(hand_weight=-0.5), r"hand_weight: -0\.5 found, expected a finite number >= 0"),
+    (dict(robust_scale_px=-1.0), r"robust_scale_px: -1\.0 found, expected a finite number >= 1e-06"),
 ])
 def test_config_validation(options, match):
     with pytest.raises(ValueError, match=match):
