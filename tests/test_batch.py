@@ -125,8 +125,8 @@ def test_manifest_is_one_json_line_per_session(batch):
     assert len(lines) == NUM_SESSIONS
     parsed = [json.loads(line) for line in lines]
     assert [p["session"] for p in parsed] == sorted(p["session"] for p in parsed)
-    assert {"session", "status", "attempts", "started", "finished", "seconds", "quality", "error", "worker"} == \
-        set(parsed[0])
+    assert {"session", "status", "attempts", "started", "finished", "seconds", "quality", "error", "worker",
+            "outputs"} == set(parsed[0])
     assert not [p for p in (batch["out"]).rglob("*") if p.name.startswith(".smplx-jax-tmp.")], \
         "no temporary file or folder is left behind"
 
@@ -230,12 +230,17 @@ def test_a_root_without_sessions_is_an_error(tmp_path):
 
 
 def test_plan_skips_done_and_failed_sessions(tmp_path):
+    from smplx_jax.batch._manifest import digest_outputs
+
     sessions = [Session(name, tmp_path) for name in ("a/1", "a/2", "b/1", "b/2")]
-    records = {"a/1": Record("a/1", DONE), "a/2": Record("a/2", FAILED), "b/1": Record("b/1", DONE)}
     (tmp_path / "a" / "1").mkdir(parents=True)  # b/1 is done but its folder is gone: it runs again
+    (tmp_path / "a" / "1" / "fit.npz").write_bytes(b"a fit")
+    records = {"a/1": Record("a/1", DONE, outputs=digest_outputs(tmp_path / "a" / "1")),
+               "a/2": Record("a/2", FAILED), "b/1": Record("b/1", DONE, outputs={"fit.npz": "0" * 64})}
     plan = plan_batch(sessions, records, tmp_path)
     assert [s.name for s in plan.run] == ["b/1", "b/2"]
     assert [s.name for s in plan.done] == ["a/1"] and [s.name for s in plan.failed] == ["a/2"]
+    assert list(plan.stale) == ["b/1"] and plan.stale["b/1"].endswith("b/1 is gone")
     plan = plan_batch(sessions, records, tmp_path, retry_failed=True, only=["a/*"])
     assert [s.name for s in plan.run] == ["a/2"] and [s.name for s in plan.excluded] == ["b/1", "b/2"]
     with pytest.raises(ValueError, match=r"--only 'c\*': matches no session"):
@@ -372,3 +377,92 @@ def test_batch_workers_end_with_the_command(root, tmp_path, signal_name):
         assert not [p for p in out.rglob("*") if p.name.startswith(".smplx-jax-tmp.")], "the session's temporary " \
             "folder is removed"
         assert "lab/s00" not in read_manifest(out) or read_manifest(out)["lab/s00"].status != DONE
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# A rerun trusts the disk, not the manifest; walking ROOT is safe for any tree (issue 23)
+
+
+def test_a_rerun_runs_the_sessions_whose_outputs_are_gone_or_changed(tmp_path):
+    """After `rm OUT/s5/...; echo garbage > OUT/s6/...` (and a manifest line without outputs, and a deleted
+    folder), those sessions are not done: they run again, each with the reason; the untouched ones stay done."""
+    from smplx_jax.batch import check_outputs
+
+    out, markers = tmp_path / "out", tmp_path / "markers"
+    out.mkdir(), markers.mkdir()
+    names = ["plain-1", "plain-2", "plain-3", "plain-4", "plain-5"]
+    job = functools.partial(batch_jobs.crash_job, markers=markers)
+    records = run_batch([Session(name, tmp_path) for name in names], job, out, engine="local", workers=1,
+                        quiet=True)
+    assert all(records[name].status == DONE for name in names)
+    assert set(records["plain-1"].outputs) == {"first-attempt.txt", "result.txt"}
+    sessions = [Session(name, tmp_path) for name in names]
+    assert [s.name for s in plan_batch(sessions, read_manifest(out), out).run] == []
+    (out / "plain-2" / "result.txt").unlink()
+    (out / "plain-3" / "result.txt").write_text("garbage")
+    import shutil
+    shutil.rmtree(out / "plain-4")
+    manifest = read_manifest(out)
+    manifest["plain-5"] = Record("plain-5", DONE)  # a line of an older manifest: no outputs to check against
+    write_manifest(out, manifest)
+    plan = plan_batch(sessions, read_manifest(out), out)
+    assert [s.name for s in plan.run] == ["plain-2", "plain-3", "plain-4", "plain-5"]
+    assert [s.name for s in plan.done] == ["plain-1"]
+    assert plan.stale["plain-2"].endswith("result.txt is missing")
+    assert plan.stale["plain-3"].endswith("result.txt has changed since it was written")
+    assert plan.stale["plain-4"].endswith("plain-4 is gone")
+    assert "lists no outputs" in plan.stale["plain-5"]
+    assert check_outputs(out / "plain-1", read_manifest(out)["plain-1"]) is None
+
+
+def test_manifest_outputs_field_is_checked(tmp_path):
+    write_manifest(tmp_path, {})
+    (tmp_path / "manifest.jsonl").write_text(json.dumps({"session": "s", "status": "done", "outputs": [1]}) + "\n")
+    with pytest.raises(ValueError, match=r"manifest.jsonl:1: field 'outputs' is \[1\]; expected an object"):
+        read_manifest(tmp_path)
+
+
+def _session(folder: Path) -> None:
+    (folder / "calibration").mkdir(parents=True)
+    (folder / "calibration" / "calibration.json").write_text("{}")
+    (folder / "keypoints.npz").write_bytes(b"")
+
+
+def test_walking_root_survives_links_out_and_nested_sessions(tmp_path):
+    root = tmp_path / "root"
+    for name in ("a/s1", "b/s2"):
+        _session(root / name)
+    _session(root / "a" / "s1" / "inner")  # a session inside a session: part of the outer one
+    (root / "a" / "loop").symlink_to(root, target_is_directory=True)  # a link back up the tree
+    (root / "b" / "again").symlink_to(root / "b" / "s2", target_is_directory=True)  # a second way to one session
+    (root / "broken").symlink_to(tmp_path / "nowhere", target_is_directory=True)
+    out = root / "out"  # OUT inside ROOT, holding a finished session (calibration.json, keypoints.npz, ...)
+    (out / "a" / "s1").mkdir(parents=True)
+    (out / "a" / "s1" / "calibration.json").write_text("{}")
+    (out / "a" / "s1" / "keypoints.npz").write_bytes(b"")
+    names = [s.name for s in find_sessions(root, exclude=[out])]
+    assert names in (["a/s1", "b/again"], ["a/s1", "b/s2"]), names
+    assert "out/a/s1" in [s.name for s in find_sessions(root)], "without exclude OUT's folders look like sessions"
+
+
+def test_batch_does_not_take_its_out_for_sessions(tmp_path):
+    root = tmp_path / "root"
+    _session(root / "s1")
+    (root / "out" / "s1").mkdir(parents=True)  # a finished session's outputs under OUT inside ROOT
+    (root / "out" / "s1" / "calibration.json").write_text("{}")
+    code, _, err = run_cli(["batch", str(root), "--out", str(root / "out"), "--only", "zzz"])
+    assert code == 2 and "the sessions are ['s1']" in err, err
+
+
+@pytest.mark.parametrize("out, how", [("{r}", "is the input ROOT session s1"),
+                                      ("{r}/s1/out", "lies inside the input ROOT session s1"),
+                                      ("{r}/s1/..", "is the input ROOT session s1")])
+def test_batch_refuses_an_out_that_replaces_its_sessions(tmp_path, out, how):
+    root = tmp_path / "root"
+    _session(root / "s1")
+    _session(root / "s2")
+    before = sorted(str(p) for p in root.rglob("*"))
+    code, stdout, err = run_cli(["batch", str(root), "--out", out.format(r=root)])
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and len(lines) == 1 and how in lines[0] and "Traceback" not in err, err
+    assert sorted(str(p) for p in root.rglob("*")) == before, "nothing written, nothing replaced"

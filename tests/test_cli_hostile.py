@@ -577,3 +577,35 @@ def test_viewer_screenshot_without_chromium_is_one_line(inputs, tmp_path, extra,
     assert result.returncode == 2 and len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
     assert lines[0].startswith("viewer_screenshot: error: ") and fragment in lines[0], lines[0]
     assert not (tmp_path / "s.png").exists()
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Cheap refusals first (issue 23)
+
+EMPTY_FRAMES = 20_000
+"""Frames of the empty keypoint file (the issue's had 100,000: 93 s and 5.7 GB before its refusal)."""
+
+
+@pytest.mark.parametrize("confidence", [0.0, 0.5, float("nan")])
+def test_keypoints_without_a_torso_are_refused_at_once(inputs, tmp_path, confidence):
+    """No frame with a torso landmark above the threshold in two views: refused before any per-frame work (swap
+    repair, triangulation, the start), in seconds; the threshold itself does not count (triangulation's rule)."""
+    import time
+
+    with np.load(inputs / "keypoints.npz") as data:
+        arrays = {key: data[key] for key in data.files}
+    for part in ("body", "left_hand", "right_hand", "face"):
+        shape = arrays[part].shape
+        arrays[part] = np.zeros((shape[0], EMPTY_FRAMES) + shape[2:], np.float32)
+    arrays["body"][..., 2] = confidence
+    arrays["body"][0, :, :, 2] = 0.9  # one view sees everything: still no second view
+    np.savez_compressed(tmp_path / "empty.npz", **arrays)
+    began = time.perf_counter()
+    code, out, err = run_cli(["fit", "--calib", str(inputs / "calib.json"), "--keypoints", str(tmp_path / "empty.npz"),
+                              "--out", str(tmp_path / "fit")])
+    seconds = time.perf_counter() - began
+    lines = [line for line in err.splitlines() if line.strip() and "warning" not in line]
+    assert code == 2 and len(lines) == 1, err
+    assert "empty.npz: no frame has the torso" in lines[0] and f"of {EMPTY_FRAMES} frames" in lines[0], lines[0]
+    assert seconds < 25, f"refused after {seconds:.1f} s"  # 5.7-13 s here (2 loaded cores); 42 s before
+    assert not (tmp_path / "fit" / "fit.npz").exists()

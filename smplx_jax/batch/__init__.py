@@ -7,8 +7,8 @@ and export), so this floor knows no detector and no file format of its own beyon
 
 from smplx_jax.batch._engine import (ENGINES, MAX_RETRIES, Resources, choose_engine, default_workers, ray_available,
                                      run_batch)
-from smplx_jax.batch._manifest import (DONE, FAILED, MANIFEST_NAME, Plan, Record, manifest_path, plan_batch,
-                                       read_manifest, select_sessions, write_manifest)
+from smplx_jax.batch._manifest import (DONE, FAILED, MANIFEST_NAME, Plan, Record, check_outputs, digest_outputs,
+                                       manifest_path, plan_batch, read_manifest, select_sessions, write_manifest)
 from smplx_jax.batch._sessions import Session, SessionInputs, find_calibration, find_sessions, session_inputs
 from smplx_jax.batch._worker import Job, error_line, partial_folders, remove_partial, run_session
 
@@ -24,7 +24,9 @@ __all__ = [
     "Resources",
     "Session",
     "SessionInputs",
+    "check_outputs",
     "choose_engine",
+    "digest_outputs",
     "default_workers",
     "error_line",
     "find_calibration",

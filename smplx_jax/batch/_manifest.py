@@ -28,7 +28,7 @@ MANIFEST_NAME = "manifest.jsonl"
 DONE = "done"
 FAILED = "failed"
 STATUSES = (DONE, FAILED)
-FIELDS = ("session", "status", "attempts", "started", "finished", "seconds", "quality", "error", "worker")
+FIELDS = ("session", "status", "attempts", "started", "finished", "seconds", "quality", "error", "worker", "outputs")
 """Every line's keys, in the order written."""
 
 
@@ -51,6 +51,8 @@ class Record:
         quality: the quality gate's verdict (good, poor, unusable), None when it failed.
         error: one line saying why it failed, None when done.
         worker: ``host:pid`` of the process that ran it.
+        outputs: every file written into OUT/<session>/ (path inside it, ``/``-separated) -> its SHA-256; a rerun
+            counts the session done only while each of them is there with these bytes (:func:`check_outputs`).
     """
 
     session: str
@@ -62,6 +64,7 @@ class Record:
     quality: str | None = None
     error: str | None = None
     worker: str | None = None
+    outputs: dict = dataclasses.field(default_factory=dict)
 
     def to_json(self) -> str:
         return json.dumps({name: getattr(self, name) for name in FIELDS})
@@ -78,6 +81,9 @@ class Record:
             raise ValueError(f"{source}:{line}: a JSON {type(data).__name__}; expected an object with {FIELDS}")
         if not isinstance(data.get("session"), str) or not data["session"]:
             raise ValueError(f"{source}:{line}: field 'session' is {data.get('session')!r}; expected a session name")
+        if not isinstance(data.get("outputs", {}), dict):
+            raise ValueError(f"{source}:{line}: field 'outputs' is {data.get('outputs')!r}; expected an object of "
+                             "file names and SHA-256 digests")
         if data.get("status") not in STATUSES:
             raise ValueError(f"{source}:{line}: field 'status' is {data.get('status')!r}; expected one of "
                              f"{list(STATUSES)}")
@@ -109,15 +115,55 @@ def write_manifest(out: Path, records: dict[str, Record]) -> Path:
     return path
 
 
+def digest_outputs(folder: Path) -> dict[str, str]:
+    """Every file under ``folder`` (path inside it, ``/``-separated) -> its SHA-256 (what a done record keeps)."""
+    folder = Path(folder)
+    return {path.relative_to(folder).as_posix(): _sha256(path)
+            for path in sorted(folder.rglob("*")) if path.is_file() and not path.is_symlink()}
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def check_outputs(folder: Path, record: Record) -> str | None:
+    """Why the done session ``record`` is not done on disk (None when every output it lists is in ``folder`` with
+    the bytes it had): a missing folder or file, a file changed since, or a record that lists no outputs (a
+    manifest of an older version, or edited)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return f"{folder} is gone"
+    if not record.outputs:
+        return f"its manifest record lists no outputs to check {folder} against"
+    for name, expected in sorted(record.outputs.items()):
+        path = folder / name
+        if not path.is_file():
+            return f"{path} is missing"
+        try:
+            if _sha256(path) != expected:
+                return f"{path} has changed since it was written"
+        except OSError as error:
+            return f"{path} cannot be read ({error.strerror or error})"
+    return None
+
+
 @dataclasses.dataclass(frozen=True)
 class Plan:
     """What a batch run does: ``run`` these sessions; ``done`` and ``failed`` are skipped (already done; failed
-    before and ``--retry-failed`` not given); ``excluded`` are left out by ``--only``."""
+    before and ``--retry-failed`` not given); ``excluded`` are left out by ``--only``; ``stale`` are the sessions
+    of ``run`` that the manifest calls done but whose outputs are not all there (session name -> why)."""
 
     run: tuple[Session, ...]
     done: tuple[Session, ...]
     failed: tuple[Session, ...]
     excluded: tuple[Session, ...]
+    stale: dict = dataclasses.field(default_factory=dict)
 
 
 def select_sessions(sessions: Sequence[Session], patterns: Iterable[str]) -> list[Session]:
@@ -135,18 +181,24 @@ def select_sessions(sessions: Sequence[Session], patterns: Iterable[str]) -> lis
 
 def plan_batch(sessions: Sequence[Session], records: dict[str, Record], out: Path, *,
                only: Sequence[str] | None = None, retry_failed: bool = False) -> Plan:
-    """Which sessions to run: those not done yet (a done session whose output folder is gone counts as not done),
-    failed ones only with ``retry_failed``, within ``only`` (shell patterns) when given."""
+    """Which sessions to run: those not done yet (a done session counts as not done unless every output its record
+    lists is on disk with the same bytes: :func:`check_outputs`), failed ones only with ``retry_failed``, within
+    ``only`` (shell patterns) when given."""
     chosen = select_sessions(sessions, only) if only else list(sessions)
     names = {session.name for session in chosen}
     run, done, failed = [], [], []
+    stale: dict[str, str] = {}
     for session in chosen:
         record = records.get(session.name)
-        if record is not None and record.status == DONE and (Path(out) / session.name).is_dir():
+        why = check_outputs(Path(out) / session.name, record) if record is not None and record.status == DONE \
+            else None
+        if why is not None:
+            stale[session.name] = why
+        if record is not None and record.status == DONE and why is None:
             done.append(session)
         elif record is not None and record.status == FAILED and not retry_failed:
             failed.append(session)
         else:
             run.append(session)
     excluded = tuple(session for session in sessions if session.name not in names)
-    return Plan(run=tuple(run), done=tuple(done), failed=tuple(failed), excluded=excluded)
+    return Plan(run=tuple(run), done=tuple(done), failed=tuple(failed), excluded=excluded, stale=stale)

@@ -16,6 +16,7 @@ name is its path relative to the root, with ``/``, and its outputs go to ``OUT/<
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from pathlib import Path
 
 CALIBRATION_DIR = "calibration"
@@ -59,8 +60,13 @@ def looks_like_session(folder: Path) -> bool:
             or (folder / KEYPOINTS_FILE).is_file() or any((folder / name).is_file() for name in CALIBRATION_FILES))
 
 
-def find_sessions(root: Path) -> list[Session]:
+def find_sessions(root: Path, *, exclude: Sequence[Path] = ()) -> list[Session]:
     """Every session under ``root`` (``root`` itself if it is one), sorted by name.
+
+    The walk is safe for any tree: the folders of ``exclude`` (the batch's OUT, when it lies under ``root``) and
+    hidden folders are not entered, a folder reached twice (a symbolic link back up the tree, two links to one
+    folder) is walked once, a session's own sub-folders are not searched (sessions inside sessions are part of the
+    outer one), and folders that cannot be listed are skipped.
 
     Raises FileNotFoundError when ``root`` is not a folder, ValueError when it holds no session.
     """
@@ -69,13 +75,26 @@ def find_sessions(root: Path) -> list[Session]:
         raise FileNotFoundError(f"batch root {root}: folder not found")
     if looks_like_session(root):
         return [Session(name=root.resolve().name, folder=root)]
+    skipped = {Path(folder).resolve() for folder in exclude}
+    seen = {root.resolve()}
     found: list[Session] = []
     pending = [root]
     while pending:
         folder = pending.pop()
-        for child in sorted(folder.iterdir()):
-            if not child.is_dir() or child.name.startswith("."):
+        try:
+            children = sorted(folder.iterdir())
+        except OSError:  # unreadable (permissions), or gone meanwhile
+            continue
+        for child in children:
+            try:
+                if not child.is_dir() or child.name.startswith("."):
+                    continue
+                real = child.resolve()
+            except (OSError, RuntimeError):  # a broken or looping link
                 continue
+            if real in seen or real in skipped:
+                continue
+            seen.add(real)
             if looks_like_session(child):
                 found.append(Session(name=child.relative_to(root).as_posix(), folder=child))
             else:

@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from smplx_jax.batch._manifest import DONE, FAILED, Record, now
+from smplx_jax.batch._manifest import DONE, FAILED, Record, digest_outputs, now
 from smplx_jax.batch._sessions import Session
 from smplx_jax.io import is_temporary_for, temporary_path
 
@@ -96,6 +96,7 @@ def run_session(job: Job, session: Session, out: Path, cache_dir: str | None = N
     temp.mkdir()
     try:
         info = job(session, temp)
+        outputs = digest_outputs(temp)
         _replace_folder(temp, final)
     except Exception as error:  # noqa: BLE001 - a session's failure is recorded, the batch goes on
         shutil.rmtree(temp, ignore_errors=True)
@@ -108,7 +109,7 @@ def run_session(job: Job, session: Session, out: Path, cache_dir: str | None = N
     seconds = dict(info.get("seconds", {}))
     seconds["total_s"] = time.perf_counter() - began
     return Record(session=session.name, status=DONE, attempts=attempts, started=started, finished=now(),
-                  seconds=seconds, quality=info.get("quality"), worker=worker_name())
+                  seconds=seconds, quality=info.get("quality"), worker=worker_name(), outputs=outputs)
 
 
 def _replace_folder(temp: Path, final: Path) -> None:

@@ -91,7 +91,8 @@ def fit_session(session, folder: Path, *, options: SessionOptions) -> dict:
     began = time.perf_counter()
     if inputs.keypoints is not None:
         cameras, keypoints, start = load_inputs(inputs.calibration, inputs.keypoints, by_order=options.by_order,
-                                                command="batch")
+                                                command="batch",
+                                                body_confidence=options.config.body_confidence_threshold)
         detect_s = 0.0
     else:
         calibration = load_cameras(inputs.calibration)
@@ -138,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
                                  read_manifest, run_batch)
     from smplx_jax.cli._fit import fit_config
     from smplx_jax.cli._gender import gender_option
-    from smplx_jax.cli._pipeline import check_out_dir
+    from smplx_jax.cli._pipeline import check_out_dir, check_spares_inputs
 
     config = fit_config(args)
     gender = gender_option(args)
@@ -148,10 +149,17 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--workers {args.workers}: expected at least 1")
     if args.landmarks_from is not None and not args.landmarks_from.is_file():
         raise FileNotFoundError(f"--landmarks-from {args.landmarks_from}: file not found")
-    sessions = find_sessions(args.root)
+    sessions = find_sessions(args.root, exclude=[args.out])
+    check_spares_inputs([("--out", args.out / session.name) for session in sessions],
+                        [*((f"ROOT session {session.name}", session.folder) for session in sessions),
+                         ("--model", None if args.model is None else Path(args.model))])
     check_out_dir(args.out)
     plan = plan_batch(sessions, read_manifest(args.out), args.out, only=_patterns(args.only),
                       retry_failed=args.retry_failed)
+    check_spares_inputs([("--out", args.out / session.name) for session in plan.run],
+                        [("--landmarks-from", args.landmarks_from)])  # a session run again replaces its folder
+    for name, why in plan.stale.items():
+        print(f"smplx-jax batch: warning: {name} is done in the manifest but {why}; it runs again", file=sys.stderr)
     skipped = [f"{len(plan.done)} done already"] if plan.done else []
     if plan.failed:
         skipped.append(f"{len(plan.failed)} failed before (--retry-failed runs them again)")
