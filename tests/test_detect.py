@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import contextlib
 import importlib.util
+import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -40,7 +42,7 @@ HAND_TO_WRIST_MAX = 0.35
 def write_video(path: Path, num_frames: int, size=(64, 48)) -> Path:
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, size)
     for index in range(num_frames):
-        writer.write(np.full((size[1], size[0], 3), 10 * index, dtype=np.uint8))
+        writer.write(np.full((size[1], size[0], 3), 10 * index % 250, dtype=np.uint8))
     writer.release()
     return path
 
@@ -453,3 +455,201 @@ def test_resumed_detection_equals_an_uninterrupted_one(tmp_path):
     for part in PART_NAMES:
         np.testing.assert_array_equal(getattr(resumed.keypoints, part), getattr(clean.keypoints, part),
                                       err_msg=f"{part}: resumed detection differs from the uninterrupted one")
+
+
+# --- damaged resume chunks, one run per output, unreadable frames, content fingerprint (issue 23) -------------------
+
+def _chunk_arrays(count: int, value: float = 0.0) -> dict[str, np.ndarray]:
+    return {part: np.full((count, size, 3), value, np.float32) for part, size in _subject_sizes().items()}
+
+
+def _damage(path: Path, kind: str) -> None:
+    data = path.read_bytes()
+    path.unlink()
+    if kind == "truncated":
+        path.write_bytes(data[: len(data) // 2])
+    elif kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "random":
+        path.write_bytes(np.random.default_rng(0).bytes(len(data)))
+    elif kind == "folder":
+        path.mkdir()
+        (path / "inside").write_text("x")
+    elif kind == "pickled":  # a valid npz of object arrays: numpy refuses it without allow_pickle
+        np.savez(path, allow_pickle=True, **{part: np.array([None], dtype=object) for part in _subject_sizes()},
+                 track=np.zeros(5))
+    elif kind == "shapes":  # readable, but not what save_chunk writes
+        np.savez(path, **{part: np.zeros((2, 3), np.float32) for part in _subject_sizes()}, track=np.zeros(5))
+    else:
+        raise AssertionError(kind)
+
+
+DAMAGE_KINDS = ("truncated", "empty", "random", "folder", "pickled", "shapes")
+
+
+@pytest.mark.parametrize("kind", DAMAGE_KINDS)
+def test_a_damaged_chunk_is_named_removed_and_redone(tmp_path, kind):
+    """Chunks 0, 2, 4 of two frames; chunk 2 damaged: one warning naming it, it is removed, the run resumes at
+    frame 2 with the track saved after chunk 0, and a new chunk 2 can be written in its place."""
+    folder = _resume.view_dir(tmp_path / "k.npz", 0, "cam")
+    _resume.prepare_view(folder, {"video": "a.mp4"})
+    for first in (0, 2, 4):
+        _resume.save_chunk(folder, first, _chunk_arrays(2, first), np.array([1.0, 2, 3, 4, first]))
+    damaged = folder / "chunk-00000002.npz"
+    _damage(damaged, kind)
+    assert _resume.finished_chunks(folder, 0, 6, 2) == [(0, 2)]  # no exception before the repair either
+    lines: list[str] = []
+    assert _resume.check_chunks(folder, 0, 6, 2, lines.append) == [damaged]
+    assert len(lines) == 1 and str(damaged) in lines[0] and "detected again" in lines[0], lines
+    assert not damaged.exists()
+    first, track = _resume.resume_point(folder, 0, 6, 2)
+    assert first == 2 and track[4] == 0
+    _resume.save_chunk(folder, 2, _chunk_arrays(2, 7.0), np.array([1.0, 2, 3, 4, 2]))
+    assert _resume.check_chunks(folder, 0, 6, 2, lines.append) == [] and len(lines) == 1
+    body = _resume.load_view(folder, 0, 6, 2)["body"]
+    np.testing.assert_array_equal(body[:, 0, 0], [0, 0, 7, 7, 4, 4])
+
+
+def test_chunks_are_written_and_read_without_pickle(tmp_path):
+    folder = _resume.view_dir(tmp_path / "k.npz", 0, "cam")
+    _resume.prepare_view(folder, {"video": "a.mp4"})
+    _resume.save_chunk(folder, 0, _chunk_arrays(1), np.array([1.0, 2, 3, 4, 0]))
+    with np.load(folder / "chunk-00000000.npz", allow_pickle=False) as data:
+        assert all(data[key].dtype != object for key in data.files)
+    _damage(folder / "chunk-00000000.npz", "pickled")
+    with pytest.raises(ValueError, match=r"chunk-00000000\.npz: not a readable chunk .*pickle"):
+        _resume.load_chunk(folder / "chunk-00000000.npz")
+
+
+@pytest.mark.parametrize("what", ["meta-binary", "meta-folder", "view-file"])
+def test_a_damaged_view_folder_starts_the_view_again(tmp_path, what):
+    folder = _resume.view_dir(tmp_path / "k.npz", 0, "cam")
+    _resume.prepare_view(folder, {"video": "a.mp4"})
+    _resume.save_chunk(folder, 0, _chunk_arrays(1), np.array([1.0, 2, 3, 4, 0]))
+    if what == "meta-binary":
+        (folder / "meta.json").write_bytes(b"\xff\xfe\x00garbage")
+    elif what == "meta-folder":
+        (folder / "meta.json").unlink()
+        (folder / "meta.json").mkdir()
+    else:
+        shutil.rmtree(folder)
+        folder.write_bytes(b"not a folder")
+    _resume.prepare_view(folder, {"video": "a.mp4"})
+    assert folder.is_dir() and _resume.resume_point(folder, 0, 1) == (0, None)
+    assert json.loads((folder / "meta.json").read_text()) == {"video": "a.mp4"}
+
+
+HOLD_LOCK = textwrap.dedent("""
+    import sys, time
+    from pathlib import Path
+    from smplx_jax.detect import _resume
+    with _resume.owning(Path(sys.argv[1])):
+        print("owned", flush=True)
+        time.sleep(120)
+""")
+
+
+def test_one_run_owns_an_output_and_a_dead_owner_is_taken_over(tmp_path):
+    out = tmp_path / "k.npz"
+    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(out)], cwd=ROOT, stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        assert holder.stdout.readline().strip() == "owned"
+        with pytest.raises(_resume.Busy, match=rf"another detect run \(pid {holder.pid}\) is writing it"):
+            with _resume.owning(out):
+                pass
+        holder.kill()  # SIGKILL: no cleanup; the lock file stays with the dead pid in it
+        holder.wait(timeout=30)
+        assert (_resume.partial_dir(out) / "lock").read_text().strip() == str(holder.pid)
+        with _resume.owning(out):
+            assert (_resume.partial_dir(out) / "lock").read_text().strip() == str(os.getpid())
+        with _resume.owning(out):  # released on leaving
+            pass
+    finally:
+        holder.kill()
+        holder.wait(timeout=30)
+        holder.stdout.close()
+
+
+@needs_mediapipe
+def test_a_second_detect_on_one_output_is_refused_in_one_line(tmp_path, capsys):
+    video = write_video(tmp_path / "a.avi", 5)
+    out = tmp_path / "k.npz"
+    with _resume.owning(out):  # another open file description: flock refuses it in this process too
+        assert main(["detect", str(video), "--out", str(out), "--quiet"]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and f"another detect run (pid {os.getpid()})" in lines[0], lines
+    assert lines[0].startswith("smplx-jax detect: error: ")
+
+
+def truncated_video(path: Path, num_frames: int = 100) -> Path:
+    """An MJPG AVI cut in half: its header still counts `num_frames` frames."""
+    write_video(path, num_frames)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    return path
+
+
+@needs_mediapipe
+def test_a_truncated_video_is_refused_before_detection(tmp_path, capsys):
+    video = truncated_video(tmp_path / "cut.avi")
+    assert _video.probe_video(video).num_frames == 100  # the header still says 100
+    last = _video.last_readable_frame(_video.probe_video(video), 100)
+    assert 0 < last < 99
+    out = tmp_path / "k.npz"
+    began = time.monotonic()
+    assert main(["detect", str(video), "--out", str(out), "--quiet"]) == 2
+    seconds = time.monotonic() - began
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip() and "mjpeg" not in line]
+    assert len(lines) == 1 and str(video) in lines[0] and f"the last readable frame is {last}" in lines[0], lines
+    assert f"--frames 0:{last + 1}" in lines[0]
+    assert not _resume.partial_dir(out).exists() and not out.exists()
+    assert seconds < 5.0, f"refused after {seconds:.1f} s"
+    _video.check_readable(_video.probe_video(video), 0, last + 1)  # the frames there are pass
+
+
+def test_the_readability_check_passes_whole_videos(tmp_path):
+    video = _video.probe_video(write_video(tmp_path / "a.avi", 12))
+    _video.check_readable(video, 0, 12)
+    _video.check_readable(video, 11, 12)
+    assert _video.last_readable_frame(video, 12) == 11
+
+
+@needs_sequence
+def test_the_readability_check_passes_the_real_sequence():
+    for path in VIDEOS:
+        _video.check_readable(_video.probe_video(path), 0, 100)
+
+
+def test_frames_with_a_negative_start_is_one_line(tmp_path, capsys):
+    video = write_video(tmp_path / "a.avi", 5)
+    assert main(["detect", str(video), "--out", str(tmp_path / "k.npz"), "--frames", "-5:10"]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert lines == ["smplx-jax detect: error: --frames '-5:10': expected non-negative frame indices"], lines
+
+
+def test_the_fingerprint_tells_apart_videos_of_one_size_and_time(tmp_path):
+    """A video replaced by another of the same size and modification time (another take copied with its times
+    kept): the fingerprint differs, so its resume chunks are not reused; the same file keeps its fingerprint."""
+    path = write_video(tmp_path / "a.avi", 6)
+    before = path.stat()
+    meta = dict(start=0, rotation=0, settings={})
+    meta_before = _resume.view_meta(path, **meta, fingerprint=_video.fingerprint(_video.probe_video(path)))
+    assert meta_before["video_fingerprint"] == _video.fingerprint(_video.probe_video(path))
+    folder = _resume.view_dir(tmp_path / "k.npz", 0, "a")
+    _resume.prepare_view(folder, meta_before)
+    _resume.save_chunk(folder, 0, _chunk_arrays(1), np.array([1.0, 2, 3, 4, 0]))
+
+    other = tmp_path / "other.avi"
+    writer = cv2.VideoWriter(str(other), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (64, 48))
+    for index in range(6):
+        writer.write(np.full((48, 64, 3), 200 - 10 * index, dtype=np.uint8))
+    writer.release()
+    data = other.read_bytes()[: before.st_size]
+    path.write_bytes(data + b"\0" * (before.st_size - len(data)))  # same size
+    os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))  # same modification time
+    assert path.stat().st_size == before.st_size and path.stat().st_mtime_ns == before.st_mtime_ns
+    meta_after = _resume.view_meta(path, **meta, fingerprint=_video.fingerprint(_video.probe_video(path)))
+    assert {key for key in meta_before if meta_before[key] != meta_after[key]} == {"video_fingerprint"}
+    _resume.prepare_view(folder, meta_after)
+    assert _resume.resume_point(folder, 0, 1) == (0, None), "chunks of the replaced video were kept"

@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+
+_NEGATIVE_NUMBER_OR_RANGE = re.compile(r"^-\d+$|^-\d*\.\d+$|^-?\d*:-?\d*$")
+"""What argparse takes for a value, not an option, after an option: its own negative numbers, and ranges such as
+-5:10, so that `--frames -5:10` reaches the range check (one error line) instead of argparse's usage block."""
 
 HELP = "detect body, hand and face keypoints in synchronized videos with MediaPipe Holistic (needs the [detect] extra)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser._negative_number_matcher = _NEGATIVE_NUMBER_OR_RANGE  # argparse's own field
     parser.add_argument("videos", nargs="+", metavar="VIDEO", help="synchronized videos, one per camera "
                         "(camera name = file name without suffix)")
     parser.add_argument("--out", required=True, help="keypoint file to write (.npz); an interrupted run resumes "
@@ -60,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
                               min_detection_confidence=args.min_detection_confidence,
                               min_tracking_confidence=args.min_tracking_confidence)
     summary = detect_videos(args.videos, Path(args.out), frames=frames, rotations=rotations, settings=settings,
-                            workers=args.workers, show_progress=not args.quiet)
+                            workers=args.workers, show_progress=not args.quiet,
+                            warn=lambda line: print(f"smplx-jax detect: warning: {line}", file=sys.stderr))
     keypoints = summary.keypoints
     start = frames[0] or 0
     rates = ", ".join(

@@ -27,7 +27,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -175,6 +175,7 @@ def detect_videos(
     workers: int | None = None,
     show_progress: bool = True,
     chunk_frames: int = CHUNK_FRAMES,
+    warn: Callable[[str], None] | None = None,
 ) -> DetectSummary:
     """Run MediaPipe Holistic on frames `frames` of every video and write the keypoint file `out` (.npz).
 
@@ -188,14 +189,16 @@ def detect_videos(
         workers: processes (views in parallel); default min(views, CPU cores).
         show_progress: draw a progress line on stderr.
         chunk_frames: frames per resume chunk.
+        warn: called with one line for each thing repaired on the way (a damaged resume chunk, removed and
+            detected again); default: printed on stderr.
 
     Returns:
         A `DetectSummary`; the keypoints are (C, F, K, 3) x, y pixels and confidence, missing = 0.
-    """
-    from smplx_jax._progress import Progress
-    from smplx_jax.io import save_keypoints
-    from smplx_jax.landmarks import Keypoints
 
+    Raises:
+        ValueError: bad input, checked before any detection: a video that cannot be read to the last requested
+            frame among them; `_resume.Busy` when another live run writes `out`.
+    """
     from ._holistic import check_holistic
 
     out = Path(out)
@@ -217,12 +220,32 @@ def detect_videos(
     if not out.parent.is_dir():
         raise FileNotFoundError(f"--out {str(out)!r}: folder {str(out.parent)!r} does not exist")
 
+    for info in infos:
+        _video.check_readable(info, start, stop)
+    with _resume.owning(out):
+        return _detect_owned(out, infos, start, stop, rotations, settings, workers, show_progress, chunk_frames,
+                             _print_warning if warn is None else warn)
+
+
+def _print_warning(line: str) -> None:
+    print(f"warning: {line}", file=sys.stderr)
+
+
+def _detect_owned(out: Path, infos: list[_video.VideoInfo], start: int, stop: int, rotations: tuple[int, ...],
+                  settings: DetectSettings, workers: int | None, show_progress: bool, chunk_frames: int,
+                  warn: Callable[[str], None]) -> DetectSummary:
+    """`detect_videos` once the inputs are checked and this process owns `<out>.partial/`."""
+    from smplx_jax._progress import Progress
+    from smplx_jax.io import save_keypoints
+    from smplx_jax.landmarks import Keypoints
+
     jobs = []
     for index, (info, rotation) in enumerate(zip(infos, rotations)):
         folder = _resume.view_dir(out, index, info.name)
-        meta = _resume.view_meta(info.path, start=start, rotation=rotation,
+        meta = _resume.view_meta(info.path, start=start, rotation=rotation, fingerprint=_video.fingerprint(info),
                                  settings={**dataclasses.asdict(settings), "chunk_frames": chunk_frames})
         _resume.prepare_view(folder, meta)
+        _resume.check_chunks(folder, start, stop, chunk_frames, warn)
         jobs.append(_ViewJob(info, folder, start, stop, rotation, settings, chunk_frames))
     already = sum(_resume.resume_point(job.folder, start, stop, chunk_frames)[0] - start for job in jobs)
     todo = [job for job in jobs if _resume.resume_point(job.folder, start, stop, chunk_frames)[0] < stop]

@@ -8,12 +8,17 @@ pixel = continuous - 0.5. Rotations are undone in continuous coordinates, where 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+FINGERPRINT_FRAMES = 3
+"""Decoded frames (the first ones) that enter a video's content fingerprint."""
+FINGERPRINT_BYTES = 1 << 16
+"""Bytes from each end of the file that enter the fingerprint (an mp4's index of sample sizes lies at one end)."""
 ROTATIONS = (0, 90, 180, 270)
 """Allowed per-view rotations, in degrees clockwise, applied to each frame before detection."""
 _CV2_ROTATE = {90: cv2.ROTATE_90_CLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_COUNTERCLOCKWISE}
@@ -155,6 +160,66 @@ def read_frames(video: VideoInfo, start: int, stop: int) -> Iterator[np.ndarray]
             yield frame
     finally:
         capture.release()
+
+
+def last_readable_frame(video: VideoInfo, stop: int) -> int:
+    """The index of the last frame below `stop` that decodes, reading forward from frame 0 (-1: none does)."""
+    capture = cv2.VideoCapture(str(video.path))
+    try:
+        readable = 0
+        while readable < stop and capture.grab():
+            readable += 1
+    finally:
+        capture.release()
+    return readable - 1
+
+
+def check_readable(video: VideoInfo, start: int, stop: int) -> None:
+    """Refuse, before any detection, a video whose frames start..stop-1 cannot all be decoded (a truncated file
+    whose header still counts every frame).
+
+    First a seek to frame stop-1 (cheap); the seek is not frame-exact in every container, so when it does not land
+    there the frames are decoded forward, which settles it (about 5 ms a 1080p frame, against about 100 ms a frame
+    of detection).
+
+    Raises:
+        ValueError: naming the video, the last readable frame and the frames asked for.
+    """
+    capture = cv2.VideoCapture(str(video.path))
+    try:
+        capture.set(cv2.CAP_PROP_POS_FRAMES, stop - 1)
+        if capture.grab() and int(capture.get(cv2.CAP_PROP_POS_FRAMES)) == stop:
+            return
+    finally:
+        capture.release()
+    last = last_readable_frame(video, stop)
+    if last >= stop - 1:
+        return
+    found = "no frame can be decoded" if last < 0 else f"the last readable frame is {last}"
+    hint = f"; give --frames {start}:{last + 1} to use the frames there are" if last >= start else ""
+    raise ValueError(f"video {str(video.path)!r}: {found} (the container reports {video.num_frames} frames; the file "
+                     f"is probably truncated); expected frames {start}..{stop - 1} to be readable{hint}")
+
+
+def fingerprint(video: VideoInfo) -> str:
+    """A digest of the video's content for resume: SHA-256 of both ends of the file and its first decoded frames.
+
+    Cheap (no pass over the file), and it tells apart two videos of the same size and modification time."""
+    digest = hashlib.sha256()
+    with open(video.path, "rb") as file:
+        digest.update(file.read(FINGERPRINT_BYTES))
+        file.seek(max(0, video.path.stat().st_size - FINGERPRINT_BYTES))
+        digest.update(file.read(FINGERPRINT_BYTES))
+    capture = cv2.VideoCapture(str(video.path))
+    try:
+        for _ in range(FINGERPRINT_FRAMES):
+            ok, frame = capture.read()
+            if not ok:
+                break
+            digest.update(np.ascontiguousarray(frame).tobytes())
+    finally:
+        capture.release()
+    return digest.hexdigest()
 
 
 def read_frame(video: VideoInfo, index: int) -> np.ndarray:
