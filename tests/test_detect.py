@@ -653,3 +653,33 @@ def test_the_fingerprint_tells_apart_videos_of_one_size_and_time(tmp_path):
     assert {key for key in meta_before if meta_before[key] != meta_after[key]} == {"video_fingerprint"}
     _resume.prepare_view(folder, meta_after)
     assert _resume.resume_point(folder, 0, 1) == (0, None), "chunks of the replaced video were kept"
+
+
+@needs_mediapipe
+def test_a_rerun_over_a_damaged_chunk_warns_once_and_redoes_it(tmp_path, capsys, monkeypatch):
+    """End to end: a run stopped before its final write leaves chunks 0 and 25 of a 30-frame video; chunk 25 is
+    overwritten with random bytes; the rerun names it in one warning, detects its 5 frames again and writes OUT."""
+    import smplx_jax.io
+    from smplx_jax.detect import detect_videos
+
+    video = write_video(tmp_path / "blank.avi", 30)
+    out = tmp_path / "k.npz"
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("stopped before the final write")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(smplx_jax.io, "save_keypoints", fail)
+        with pytest.raises(RuntimeError, match="before the final write"):
+            detect_videos([video], out, workers=1, show_progress=False)
+    view = _resume.view_dir(out, 0, "blank")
+    assert sorted(path.name for path in view.glob("chunk-*.npz")) == ["chunk-00000000.npz", "chunk-00000025.npz"]
+    _damage(view / "chunk-00000025.npz", "random")
+    capsys.readouterr()
+    assert main(["detect", str(video), "--out", str(out), "--quiet"]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    warnings_ = [line for line in lines if "warning" in line]
+    assert len(warnings_) == 1 and "chunk-00000025.npz" in warnings_[0], lines
+    assert warnings_[0].startswith("smplx-jax detect: warning: damaged resume chunk ")
+    assert "(5 images detected" in lines[-1], lines
+    assert out.is_file() and not _resume.partial_dir(out).exists()
