@@ -600,12 +600,16 @@ def test_a_truncated_video_is_refused_before_detection(tmp_path, capsys):
     began = time.monotonic()
     assert main(["detect", str(video), "--out", str(out), "--quiet"]) == 2
     seconds = time.monotonic() - began
-    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip() and "mjpeg" not in line]
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(lines) == 1 and str(video) in lines[0] and f"the last readable frame is {last}" in lines[0], lines
     assert f"--frames 0:{last + 1}" in lines[0]
     assert not _resume.partial_dir(out).exists() and not out.exists()
     assert seconds < 5.0, f"refused after {seconds:.1f} s"
     _video.check_readable(_video.probe_video(video), 0, last + 1)  # the frames there are pass
+    # the whole of stderr, FFmpeg's own lines included ("No JPEG data found in image"), is our one line
+    result = subprocess.run([sys.executable, "-m", "smplx_jax.cli", "detect", str(video), "--out", str(out)],
+                            cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and result.stderr.strip().splitlines() == lines, result.stderr
 
 
 def test_the_readability_check_passes_whole_videos(tmp_path):

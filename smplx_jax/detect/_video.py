@@ -9,11 +9,17 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+"""FFmpeg's own log lines off (AV_LOG_QUIET; OpenCV reads this at its first capture, unless the user set it): a damaged
+video is reported in one line of ours ("the last readable frame is 54"), not preceded by "moov atom not found" or
+"Invalid NAL unit size"."""
 
 FINGERPRINT_FRAMES = 3
 """Decoded frames (the first ones) that enter a video's content fingerprint."""
