@@ -7,6 +7,9 @@ Imports the model, cameras, landmarks and solvers floors. A new term is a :class
 
 from smplx_jax.fitting._cache import CACHE_ENV, enable_compilation_cache
 from smplx_jax.fitting._config import DEFAULT_BODY_WEIGHTS, FitConfig
+from smplx_jax.fitting._differentiable import (DifferentiableFit, DifferentiableSettings, FitInputs, FitOutputs,
+                                              FitWeights, exact_cost, fit_outputs, prepare_differentiable,
+                                              stack_fits)
 from smplx_jax.fitting._fit import (FitResult, FitStats, StageStats, fit, posed_keypoints, reprojection_error, run_stage,
                                     solve_settings)
 from smplx_jax.fitting._posing import FrameConstants, PosedDerivatives, PosedFrame
@@ -20,12 +23,17 @@ from smplx_jax.fitting._variables import FRAME_FIELDS, Layout
 __all__ = [
     "CACHE_ENV",
     "DEFAULT_BODY_WEIGHTS",
+    "DifferentiableFit",
+    "DifferentiableSettings",
     "FRAME_FIELDS",
     "FitConfig",
+    "FitInputs",
+    "FitOutputs",
     "FitProblem",
     "FitQuality",
     "FitResult",
     "FitStats",
+    "FitWeights",
     "FrameConstants",
     "KeypointTerm",
     "Layout",
@@ -46,12 +54,16 @@ __all__ = [
     "bone_height",
     "detection_size_px",
     "enable_compilation_cache",
+    "exact_cost",
     "fit",
+    "fit_outputs",
     "fit_stages",
     "limb_ratios",
     "posed_keypoints",
     "prepare",
+    "prepare_differentiable",
     "reprojection_error",
     "run_stage",
     "solve_settings",
+    "stack_fits",
 ]

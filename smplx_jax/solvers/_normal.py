@@ -16,6 +16,8 @@ accumulated into the leading block, so the zero columns cost nothing.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -141,6 +143,34 @@ def _dot(ux, us, vx, vs):
     return jnp.sum(ux * vx) + jnp.sum(us * vs)
 
 
+def arrowhead_preconditioner(normal: NormalEquations, damp_x: Float[Array, "F P"], damp_s: Float[Array, "S"]
+                             ) -> Callable[[Array, Array], tuple[Array, Array]]:
+    """The exact inverse of the arrowhead part of H + diag(damp) (module docstring) as a function (r_x, r_s) ->
+    (z_x, z_s): per-frame blocks with the temporal terms' diagonal blocks, their coupling to the shared variables,
+    the Schur complement on the shared block. Factorised once; each application is batched products and one small
+    Cholesky solve."""
+    num_s = normal.gradient_s.shape[0]
+    # The frame blocks are inverted explicitly once per step (Cholesky, then the inverse of its triangle): CG then
+    # applies them as batched matrix products, which XLA's CPU backend runs far faster than triangular solves.
+    chol_x = jnp.linalg.cholesky(normal.preconditioner_x + jax.vmap(jnp.diag)(damp_x))
+    eye = jnp.broadcast_to(jnp.eye(chol_x.shape[-1], dtype=chol_x.dtype), chol_x.shape)
+    chol_inverse = jax.scipy.linalg.solve_triangular(chol_x, eye, lower=True)
+    inverse_x = jnp.einsum("frp,frq->fpq", chol_inverse, chol_inverse)
+    if num_s:
+        w_shared = inverse_x @ normal.coupling  # (F, P, S): (A_f + D)^-1 B_f
+        schur = normal.preconditioner_s + jnp.diag(damp_s) - jnp.einsum("fps,fpt->st", normal.coupling, w_shared)
+        chol_s = jnp.linalg.cholesky(schur)
+
+    def precondition(rx, rs):
+        wx = jnp.einsum("fpq,fq->fp", inverse_x, rx)
+        if not num_s:
+            return wx, rs
+        zs = jax.scipy.linalg.cho_solve((chol_s, True), rs - jnp.einsum("fps,fp->s", normal.coupling, wx))
+        return wx - jnp.einsum("fps,s->fp", w_shared, zs), zs
+
+    return precondition
+
+
 def damped_step(normal: NormalEquations, damping: Float[Array, ""], cg_iterations: int,
                 coupled_shared: int | None = None) -> tuple[Float[Array, "F P"], Float[Array, "S"]]:
     """Solve (H + damping D) d = -grad by preconditioned conjugate gradients (module docstring); returns d.
@@ -163,24 +193,7 @@ def damped_step(normal: NormalEquations, damping: Float[Array, ""], cg_iteration
         hx, hs = normal.matvec(vx, vs)
         return hx + damp_x * vx, hs + damp_s * vs
 
-    # The frame blocks are inverted explicitly once per step (Cholesky, then the inverse of its triangle): CG then
-    # applies them as batched matrix products, which XLA's CPU backend runs far faster than triangular solves.
-    chol_x = jnp.linalg.cholesky(normal.preconditioner_x + jax.vmap(jnp.diag)(damp_x))
-    eye = jnp.broadcast_to(jnp.eye(chol_x.shape[-1], dtype=chol_x.dtype), chol_x.shape)
-    chol_inverse = jax.scipy.linalg.solve_triangular(chol_x, eye, lower=True)
-    inverse_x = jnp.einsum("frp,frq->fpq", chol_inverse, chol_inverse)
-    if num_s:
-        w_shared = inverse_x @ normal.coupling  # (F, P, S): (A_f + D)^-1 B_f
-        schur = normal.preconditioner_s + jnp.diag(damp_s) - jnp.einsum("fps,fpt->st", normal.coupling, w_shared)
-        chol_s = jnp.linalg.cholesky(schur)
-
-    def precondition(rx, rs):
-        wx = jnp.einsum("fpq,fq->fp", inverse_x, rx)
-        if not num_s:
-            return wx, rs
-        zs = jax.scipy.linalg.cho_solve((chol_s, True), rs - jnp.einsum("fps,fp->s", normal.coupling, wx))
-        return wx - jnp.einsum("fps,s->fp", w_shared, zs), zs
-
+    precondition = arrowhead_preconditioner(normal, damp_x, damp_s)
     rx, rs = -normal.gradient_x, -normal.gradient_s
     zx, zs = precondition(rx, rs)
     state = (jnp.zeros_like(rx), jnp.zeros_like(rs), rx, rs, zx, zs, _dot(rx, rs, zx, zs))
