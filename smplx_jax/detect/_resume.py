@@ -56,7 +56,10 @@ def owning(out: Path):
     lock = partial_dir(out) / "lock"
     while True:
         partial_dir(out).mkdir(exist_ok=True)
-        descriptor = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            descriptor = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        except FileNotFoundError:  # the owner before removed the folder (its run ended) just now: make it again
+            continue
         try:
             fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
