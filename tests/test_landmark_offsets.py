@@ -106,3 +106,28 @@ def test_offsets_of_the_wrong_shape_are_refused(model, displaced):
     seq, keypoints = displaced
     with pytest.raises(ValueError, match=r"landmark offsets: shape \(3, 3\), expected \(33, 3\)"):
         smplx_jax.prepare(model, seq.cameras, keypoints, CONFIG, landmark_offsets=np.zeros((3, 3)))
+
+
+def test_the_offsets_prior_can_be_centred_on_the_detector_gap(model, displaced):
+    """FitConfig.landmark_offset_prior 'detector': the offsets start at, and are pulled toward, the bundled model's
+    measured detector gap (the prior's residual is zero there), 'zero' at the model map; the data file is well
+    formed and its hips sit forward of the map, as MediaPipe puts them."""
+    from smplx_jax.landmarks import detector_gap
+
+    seq, keypoints = displaced
+    gap = detector_gap(model)
+    assert gap is not None and gap.shape == (33, 3) and np.all(np.isfinite(gap))
+    assert np.all(gap[list(HIPS), 2] > 0.01), "the hips' gap is forward (z) of the model's map"
+    centred = smplx_jax.prepare(model, seq.cameras, keypoints, dataclasses.replace(CONFIG, landmark_offset_prior="detector"))
+    plain = smplx_jax.prepare(model, seq.cameras, keypoints, CONFIG)
+    np.testing.assert_allclose(centred.offsets, gap[centred.offset_landmarks])
+    np.testing.assert_array_equal(plain.offsets, 0.0)
+    joint = centred.stage("joint")
+    for problem in (centred, plain):
+        prior = problem.constants(joint, problem.shared_start)["shape_prior"]
+        num_betas = model.num_betas
+        residual = np.sqrt(np.asarray(prior["weight"])) * (problem.shared_start - np.asarray(prior["mean"]))
+        np.testing.assert_allclose(residual[num_betas:], 0.0, atol=1e-12, err_msg="offsets start at the prior's centre")
+        np.testing.assert_allclose(np.asarray(prior["mean"])[num_betas:], problem.offsets.ravel())
+    with pytest.raises(ValueError, match=r"landmark_offset_prior: 'mean', expected 'zero' or 'detector'"):
+        dataclasses.replace(CONFIG, landmark_offset_prior="mean")

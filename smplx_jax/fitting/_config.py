@@ -122,6 +122,12 @@ class FitConfig:
     """Solve the offsets with the frames and betas inside each step's conjugate gradients (the exact damped
     Gauss-Newton step). False: each step solves the frames and betas, then the offsets given them (one block
     Gauss-Seidel sweep of the same damped system; the PCG iterations then carry 10 shared variables instead of 76)."""
+    landmark_offset_prior: str = "zero"
+    """Where the offsets' prior is centred (and the offsets start): 'zero', the model's map; or 'detector', where
+    MediaPipe puts each body landmark on the model as measured through the real detector on rendered known bodies
+    (``smplx_jax.landmarks.detector_gap``: hips 2.4-2.8 cm forward and 1.8-2.1 cm inward, ankles 2 cm up; the bundled
+    model only, 'zero' elsewhere). Measured (benchmarks/rendered_truth.py, seven bodies): with each body fitted on
+    the gap of the other six, MPJPE fell for six of them; see the README's rendered-truth section."""
     landmark_offset_sigma_m: float = 0.03
     """sigma of that prior, metres per component: offsets beyond a few centimetres need strong evidence."""
     landmark_offset_prior_weight: float = 1000.0
@@ -141,6 +147,9 @@ class FitConfig:
             raise ValueError(f"FitConfig.body_keypoint_weights: {len(self.body_keypoint_weights)} values, expected 33")
         if self.face_landmarks not in ("ibug", "all"):
             raise ValueError(f"FitConfig.face_landmarks: '{self.face_landmarks}', expected 'ibug' or 'all'")
+        if self.landmark_offset_prior not in ("zero", "detector"):
+            raise ValueError(f"FitConfig.landmark_offset_prior: '{self.landmark_offset_prior}', expected 'zero' or "
+                             "'detector'")
         if self.robust_loss not in ("cauchy", "geman_mcclure", "l2"):
             raise ValueError(f"FitConfig.robust_loss: '{self.robust_loss}', expected cauchy, geman_mcclure or l2")
         if not 0 <= self.window_overlap < self.window // 2:

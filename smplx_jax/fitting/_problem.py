@@ -25,7 +25,7 @@ from smplx_jax.fitting._start import (SWAP_GROUPS, detect_other_subject, detect_
                                      place_globally, repair_swaps, rest_landmarks_affine)
 from smplx_jax.fitting._variables import Layout
 from smplx_jax.landmarks import (KIND_NONE, KIND_POINT, MEDIAPIPE_FOR_IBUG_17_67, NUM_BODY_LANDMARKS, KeypointTable,
-                                 attachment_joints,
+                                 attachment_joints, detector_gap,
                                  PART_NAMES, PART_SLICES, Keypoints, keypoint_map,
                                  stack_parts)
 from smplx_jax.model import BodyParams, PointModel, SMPLXModel, ancestors_inclusive, select_points
@@ -110,7 +110,9 @@ class FitProblem:
     offset_joints: np.ndarray
     """(L,) the kinematic joint each offset turns with."""
     offsets: np.ndarray
-    """(L, 3) offsets at the start (zeros, or given), metres in their joints' frames."""
+    """(L, 3) offsets at the start (the prior's centre, or given), metres in their joints' frames."""
+    offset_prior_mean: np.ndarray
+    """(L, 3) the centre of the offsets' prior (zeros, or ``FitConfig.landmark_offset_prior`` 'detector')."""
     solve_offsets: bool
     """The joint stage solves the offsets with the betas (else they stay at ``offsets``)."""
     base: np.ndarray
@@ -182,7 +184,10 @@ class FitProblem:
             if self.solve_offsets:  # the Gaussian prior of the offsets toward the model map, split over the frames
                 offset_weight = config.landmark_offset_prior_weight / config.landmark_offset_sigma_m**2
                 weights = np.concatenate([weights, np.full(offsets.size, offset_weight / self.num_frames)])
-            constants["shape_prior"] = {"weight": jnp.asarray(weights, dtype)}
+            mean = np.zeros(len(weights))
+            if self.solve_offsets:
+                mean[self.model.num_betas:] = self.offset_prior_mean.ravel()
+            constants["shape_prior"] = {"weight": jnp.asarray(weights, dtype), "mean": jnp.asarray(mean, dtype)}
         return constants
 
     def data(self, stage: Stage, base: np.ndarray | None = None) -> dict:
@@ -237,7 +242,8 @@ class FitProblem:
 
 def offset_plan(model: SMPLXModel, chosen: np.ndarray, config: FitConfig, given: np.ndarray | None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """Which body landmarks carry an offset, their joints, their start values and whether they are solved.
+    """Which body landmarks carry an offset, their joints, their start values (the prior's centre: zeros, or with
+    ``FitConfig.landmark_offset_prior`` 'detector' the model's measured detector gap) and whether they are solved.
 
     ``given`` (33, 3), NaN where none (a previous fit's ``landmark_offsets``): those offsets are kept fixed.
     Otherwise, with ``FitConfig.landmark_offsets`` and a solved shape, every fitted landmark of
@@ -255,7 +261,9 @@ def offset_plan(model: SMPLXModel, chosen: np.ndarray, config: FitConfig, given:
         return body, attachment_joints(model, table)[body], given[body], False
     if not (config.landmark_offsets and config.fit_shape and model.num_betas > 0):
         body = body[:0]
-    return body, attachment_joints(model, table)[body], np.zeros((len(body), 3)), len(body) > 0
+    gap = detector_gap(model) if config.landmark_offset_prior == "detector" else None
+    start = np.zeros((len(body), 3)) if gap is None else gap[body]
+    return body, attachment_joints(model, table)[body], start, len(body) > 0
 
 
 def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: FitConfig | None = None, *,
@@ -322,6 +330,7 @@ def prepare(model: SMPLXModel, cameras: Cameras, keypoints: Keypoints, config: F
         stages=fit_stages(config, part_runs(chosen), solve_shape), chosen=chosen,
         stacked=np.nan_to_num(stacked), swapped=swapped, swapped_parts=swapped_parts, rejected=rejected, placed=placed, triangulation=tri, betas=betas,
         offset_landmarks=offset_landmarks, offset_joints=offset_joints, offsets=offsets, solve_offsets=solve_offsets,
+        offset_prior_mean=offsets if solve_offsets else np.zeros_like(offsets),
         base=layout.pack(base, (num_frames,)), points_model=points_model, vertex_ids=vertex_ids,
         fps=float(keypoints.fps), timings=timings,
     )

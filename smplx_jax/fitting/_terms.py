@@ -184,13 +184,15 @@ class PosePrior(Term):
 
 
 class ShapePrior(Term):
-    """L2 on the shared variables, in every frame: rows sqrt(weight) s, ``constants = {"weight": (S,)}`` (the betas'
-    weight is per frame, so their prior does not fade with the sequence's length; the landmark offsets' prior is
-    for the whole sequence, already divided by F)."""
+    """L2 on the shared variables about their prior's centre, in every frame: rows sqrt(weight) (s - mean), with
+    ``constants = {"weight": (S,), "mean": (S,)}`` (mean 0 when absent). The betas' centre is 0 and their weight is
+    per frame, so their prior does not fade with the sequence's length; the landmark offsets' prior is for the whole
+    sequence, already divided by F, and centred on the model map or on the detector's measured gap."""
 
     def residual(self, frame, data, constants, shared):
-        return jnp.sqrt(constants["weight"]) * frame.shared
+        return jnp.sqrt(constants["weight"]) * (frame.shared - constants.get("mean", 0.0))
 
     def linearise(self, frame, data, constants, shared):
         root = jnp.sqrt(constants["weight"])
-        return Linearisation(rows=(), on_x=(), on_s=(Diagonal(root * frame.shared, root),), features=None)
+        centred = frame.shared - constants.get("mean", 0.0)
+        return Linearisation(rows=(), on_x=(), on_s=(Diagonal(root * centred, root),), features=None)

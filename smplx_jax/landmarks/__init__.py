@@ -22,6 +22,7 @@ from smplx_jax.landmarks._layout import (
     stack_parts,
 )
 from smplx_jax.landmarks._mediapipe import (
+    detector_gap,
     find_keypoint_map,
     keypoint_map,
     mediapipe_keypoints,
@@ -40,6 +41,7 @@ from smplx_jax.landmarks._mediapipe_map import (
 )
 
 __all__ = [
+    "detector_gap",
     "BODY_LANDMARK_NAMES",
     "HAND_LANDMARK_NAMES",
     "KIND_JOINT",

@@ -25,6 +25,9 @@ BUNDLED_KEYPOINT_MAP = "open_model_mediapipe_map.json"
 """File name of the bundled open model's table, next to the model in ``smplx_jax/data``."""
 SIDECAR_SUFFIX = ".mediapipe.json"
 """Suffix of the table beside a model file of another topology: ``MODEL.npz`` -> ``MODEL.mediapipe.json``."""
+BUNDLED_DETECTOR_GAP = "open_model_mediapipe_gap.json"
+"""Where MediaPipe puts the body landmarks on the bundled model relative to its map, measured through the real
+detector on rendered known bodies (``benchmarks/rendered_truth.py --diagnose``), next to the model."""
 
 
 @functools.cache
@@ -60,6 +63,27 @@ def find_keypoint_map(model: SMPLXModel) -> KeypointMap | None:
         return None
     stat = table_file.stat()
     return _read_table(str(table_file), (stat.st_mtime_ns, stat.st_size), model.num_vertices)
+
+
+@functools.cache
+def _read_gap(path: str) -> np.ndarray:
+    import json
+
+    data = json.loads(Path(path).read_text())
+    offsets = np.asarray(data.get("offsets_m"), np.float64)
+    if offsets.shape != (33, 3) or not np.isfinite(offsets).all():
+        raise ValueError(f"{path}: offsets_m has shape {offsets.shape}, expected (33, 3) finite metres")
+    return offsets
+
+
+def detector_gap(model: SMPLXModel) -> np.ndarray | None:
+    """(33, 3) where MediaPipe's body landmarks sit relative to the model's map, metres in the frame of each
+    landmark's joint (``BUNDLED_DETECTOR_GAP``; the bundled model's, for its three sexes), or None for a model that
+    has no such measurement."""
+    path = Path(model.path)
+    if path not in _bundled_models() or not path.with_name(BUNDLED_DETECTOR_GAP).is_file():
+        return None
+    return _read_gap(str(path.with_name(BUNDLED_DETECTOR_GAP))).copy()
 
 
 def keypoint_map(model: SMPLXModel) -> KeypointMap:
