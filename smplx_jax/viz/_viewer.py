@@ -45,6 +45,8 @@ VIEW_ELEVATION_M = 1.5
 VIEW_FOV_DEG = 50.0
 """Vertical field of view of the browser's camera."""
 DEFAULT_PORT = 8080
+STOP_TIMEOUT_S = 2.0
+"""`stop` waits at most this long for the playback thread (it is a daemon: it never holds up the exit)."""
 UNDISTORT_ITERATIONS = 50
 NUM_JOINTS = 55
 HEAD, PELVIS = 15, 0
@@ -272,7 +274,7 @@ class FitViewer:
 
         @self._slider.on_update
         def _(_event) -> None:
-            self.set_frame(int(self._slider.value))
+            self.set_frame(int(self._slider.value))  # returns at once when set_frame moved the slider itself
 
         @previous.on_click
         def _(_event) -> None:
@@ -321,7 +323,11 @@ class FitViewer:
         self._play_box.value = bool(value)
 
     def set_frame(self, frame: int) -> None:
-        """Show fit frame `frame` (0..F-1): mesh, skeleton, keypoints, rays, frustum images and the error panel."""
+        """Show fit frame `frame` (0..F-1): mesh, skeleton, keypoints, rays, frustum images and the error panel.
+
+        Safe from any thread and from viser's callbacks: the frame slider is moved after the scene is sent and the
+        lock released (viser runs the slider's `on_update` synchronously on that assignment, which calls back here
+        and finds the frame already shown)."""
         scene = self.scene
         if not 0 <= frame < scene.num_frames:
             raise ValueError(f"frame {frame}: expected 0 <= frame < {scene.num_frames}")
@@ -338,8 +344,6 @@ class FitViewer:
                 for view, rays in enumerate(self._rays):
                     rays.points = self._ray_points(view, frame)
                 self._panel.content = error_text(scene, frame)
-                if int(self._slider.value) != frame:
-                    self._slider.value = frame
             if scene.read_image is not None:
                 for view, frustum in enumerate(self._frusta):
                     image = scene.read_image(view, frame)
@@ -347,6 +351,8 @@ class FitViewer:
                         scale = THUMBNAIL_WIDTH / image.shape[1]
                         small = image[:: max(1, int(1 / scale)), :: max(1, int(1 / scale))]
                         frustum.image = np.ascontiguousarray(small[..., ::-1])  # BGR -> RGB
+        if int(self._slider.value) != frame:  # not under the lock: this runs the slider's callback (see above)
+            self._slider.value = frame
 
     def _play(self) -> None:
         """Advance the frame by the time elapsed (at fps x speed), at most `MAX_UPDATES_PER_S` times a second."""
@@ -363,9 +369,12 @@ class FitViewer:
                 self.set_frame(int(position))
 
     def stop(self) -> None:
-        """Stop playback and the server."""
+        """Stop playback and the server (at once: the playback thread wakes within 1 / `MAX_UPDATES_PER_S` s, and
+        viser's server thread is given `STOP_TIMEOUT_S`); calling it again does nothing."""
+        if self._stop.is_set():
+            return
         self._stop.set()
-        self._thread.join()
+        self._thread.join(timeout=STOP_TIMEOUT_S)
         self.server.stop()
 
 
