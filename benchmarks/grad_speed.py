@@ -63,6 +63,7 @@ def run_case(model, name, spec, repeats):
     config = _common.fit_config(spec["parts"])
     rows = []
     fit = _timed(lambda: smplx_jax.fit(model, sequence.cameras, sequence.keypoints, config), repeats)
+    fit.pop("result")
     rows.append({"row": "fit", **fit})
     problem = prepare(model, sequence.cameras, sequence.keypoints, config)
     prepared, inputs = prepare_differentiable(problem)
@@ -78,7 +79,6 @@ def run_case(model, name, spec, repeats):
     rows.append({"row": "gradient", **gradient})
     adjoint = {"row": "adjoint only", "steady_s": gradient["steady_s"] - forward["steady_s"]}
     rows.append(adjoint)
-    fit.pop("result")
     for row in rows:
         row["case"] = name
         row["shape"] = f"{spec['views']} views x {spec['frames']} frames, {_common.PART_LABELS[spec['parts']]}"

@@ -40,7 +40,7 @@ from smplx_jax.fitting._fit import run_stage
 from smplx_jax.fitting._posing import NUM_SMOOTHED_JOINTS, FrameConstants, pose_frame
 from smplx_jax.fitting._problem import PRIOR_GROUPS, FitProblem
 from smplx_jax.fitting._stages import StageFunction
-from smplx_jax.fitting._terms import KeypointTerm, PosePrior, Reprojection, RobustLoss, ShapePrior
+from smplx_jax.fitting._terms import L1_EPSILON, KeypointTerm, PosePrior, Reprojection, RobustLoss, ShapePrior
 from smplx_jax.fitting._variables import ROTATION_FIELDS
 from smplx_jax.landmarks import NUM_BODY_LANDMARKS, PART_SLICES
 from smplx_jax.model import BodyParams
@@ -308,6 +308,13 @@ def frame_cost(frame: StageFunction, x, s, data_f, constants) -> tuple[Float[Arr
                 return jnp.sum(weight * term.loss.rho(jnp.sum(error**2, axis=-1)))
 
             total = total + 0.5 * jnp.sum(jax.vmap(point_cost)(posed.keypoints[term.start:term.stop], data))
+        elif isinstance(term, PosePrior):  # its rows' squares, written without sqrt(weight): the weights are
+            # inputs, some of them 0 (no prior on the placement), where sqrt has no derivative
+            x = posed.variables
+            total = total + 0.5 * jnp.sum(term_constants["l2"] * x**2 + term_constants["l1"]
+                                          * (jnp.sqrt(x**2 + L1_EPSILON**2) - L1_EPSILON))
+        elif isinstance(term, ShapePrior):
+            total = total + 0.5 * jnp.sum(term_constants["weight"] * posed.shared**2)
         else:
             total = total + 0.5 * jnp.sum(term.residual(posed, data, term_constants, shared) ** 2)
     return total, posed.joints[:NUM_SMOOTHED_JOINTS].ravel()
