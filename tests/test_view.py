@@ -216,3 +216,60 @@ def _fit_alone(rig, tmp_path):
     folder.mkdir()
     (folder / "fit.npz").write_bytes(rig["fit"].read_bytes())
     return folder / "fit.npz"
+
+
+FRAME_LABEL_JS = "(document.body.innerText.match(/frame (\\d+) \\(video frame/) || [null, null])[1]"
+"""The frame the page's error panel shows (its "**frame N** (video frame M)" line), or null before the scene came."""
+BROWSER_PLAY_S = 30.0
+"""The longest the browser test waits for a frame it expects (software WebGL on a loaded machine)."""
+
+
+@pytest.mark.slow  # starts the viewer in a new process (poses the bundled model) and a browser
+def test_view_plays_and_steps_in_headless_chromium(rig):
+    """In a real browser: playing, the page's frame changes through every frame of the fit; the buttons pause it and
+    step one frame forwards and back."""
+    import time
+
+    tool = _tool()
+    if tool.chromium() is None:
+        pytest.skip("Chromium is not installed (apt-get install chromium): the viewer is not played in a browser")
+
+    def frame_shown(page) -> int | None:
+        value = page.evaluate(FRAME_LABEL_JS)
+        return None if value is None else int(value)
+
+    def wait_for(page, condition, what: str) -> int | None:
+        deadline = time.monotonic() + BROWSER_PLAY_S
+        while time.monotonic() < deadline:
+            frame = frame_shown(page)
+            if condition(frame):
+                return frame
+            time.sleep(0.1)
+        pytest.fail(f"the page did not show {what} within {BROWSER_PLAY_S:.0f} s (last: frame {frame_shown(page)})")
+
+    def click(page, label: str) -> None:
+        found = page.evaluate(f"(() => {{ const b = Array.from(document.querySelectorAll('button'))"
+                              f".find(b => b.innerText.trim() === {label!r}); if (b) b.click(); return !!b; }})()")
+        assert found, f"no button {label!r} on the page"
+
+    with tool.running_view(rig["fit"]) as url, tool.DevToolsPage(tool.chromium(), (1000, 700)) as page:
+        page.open(url)
+        seen: set[int] = set()
+        wait_for(page, lambda frame: frame is not None and (seen.add(frame) or len(seen) == NUM_FRAMES),
+                 f"each of the {NUM_FRAMES} frames in turn")
+        click(page, "next frame")  # pauses, then steps
+        play_checked = "Array.from(document.querySelectorAll('input[type=checkbox]')).find(i => i.labels && " \
+                       "i.labels[0] && i.labels[0].innerText.trim() === 'play').checked"
+        deadline = time.monotonic() + BROWSER_PLAY_S
+        while page.evaluate(play_checked) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert page.evaluate(play_checked) is False, "'next frame' did not pause the playback"
+        time.sleep(1.0)  # whatever was on its way arrives
+        paused = frame_shown(page)
+        time.sleep(1.0)
+        assert frame_shown(page) == paused, "paused, yet the page's frame changed"
+        for label, step in (("next frame", 1), ("next frame", 1), ("previous frame", -1)):
+            expected = (paused + step) % NUM_FRAMES
+            click(page, label)
+            wait_for(page, lambda frame: frame == expected, f"frame {expected} after {label!r}")
+            paused = expected

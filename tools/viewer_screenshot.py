@@ -13,6 +13,7 @@ websocket busy.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import signal
@@ -21,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 CHROMIUM = "chromium"
@@ -49,22 +51,25 @@ def free_port() -> int:
         return int(probe.getsockname()[1])
 
 
-def browser_screenshot(browser: str, url: str, size: tuple[int, int], *, settle_s: float = SETTLE_S) -> bytes:
-    """PNG bytes of `url` in headless Chromium, driven over the DevTools protocol on a local port: open the page,
-    wait until its 3D canvas exists, let it draw for `settle_s` seconds of real time, then capture until two captures
-    `STILL_INTERVAL_S` apart agree (the page is still)."""
-    import base64
-    import json
-    import urllib.request
+class DevToolsPage:
+    """A page of headless Chromium driven over its DevTools protocol on a local port: `call(method, **params)`,
+    `evaluate(expression)`. A context manager: the browser starts on entry and ends on exit."""
 
-    from websockets.sync.client import connect
+    def __init__(self, browser: str, size: tuple[int, int]):
+        self._browser, self._size = browser, size
 
-    port = free_port()
-    with tempfile.TemporaryDirectory(prefix="smplx-jax-chromium-") as profile:
-        process = subprocess.Popen([browser, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
-                                    f"--window-size={size[0]},{size[1]}", "--remote-debugging-address=127.0.0.1",
-                                    f"--remote-debugging-port={port}", "about:blank"],
-                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    def __enter__(self) -> DevToolsPage:
+        import json
+        import urllib.request
+
+        from websockets.sync.client import connect
+
+        port = free_port()
+        self._profile = tempfile.TemporaryDirectory(prefix="smplx-jax-chromium-")
+        self._process = subprocess.Popen([self._browser, *CHROMIUM_FLAGS, f"--user-data-dir={self._profile.name}",
+                                          f"--window-size={self._size[0]},{self._size[1]}",
+                                          "--remote-debugging-address=127.0.0.1", f"--remote-debugging-port={port}",
+                                          "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             deadline = time.monotonic() + BROWSER_TIMEOUT_S
             while True:  # the DevTools endpoint comes up a moment after the process
@@ -75,67 +80,90 @@ def browser_screenshot(browser: str, url: str, size: tuple[int, int], *, settle_
                         break
                 except OSError:
                     pass
-                if time.monotonic() > deadline or process.poll() is not None:
-                    raise RuntimeError(f"chromium's DevTools endpoint did not come up (exit {process.poll()})")
+                if time.monotonic() > deadline or self._process.poll() is not None:
+                    raise RuntimeError(f"chromium's DevTools endpoint did not come up (exit {self._process.poll()})")
                 time.sleep(0.2)
-            with connect(pages[0]["webSocketDebuggerUrl"], max_size=None, open_timeout=30) as socket_:
-                counter = iter(range(1, 1_000_000))
+            self._socket = connect(pages[0]["webSocketDebuggerUrl"], max_size=None, open_timeout=30)
+        except BaseException:
+            self._end()
+            raise
+        self._counter = iter(range(1, 1_000_000))
+        self.call("Emulation.setDeviceMetricsOverride", width=self._size[0], height=self._size[1],
+                  deviceScaleFactor=1, mobile=False)  # the page's viewport, exactly (the window's size has a frame)
+        return self
 
-                def call(method: str, **params):
-                    ident = next(counter)
-                    socket_.send(json.dumps({"id": ident, "method": method, "params": params}))
-                    while True:
-                        message = json.loads(socket_.recv(timeout=BROWSER_TIMEOUT_S))
-                        if message.get("id") == ident:
-                            if "error" in message:
-                                raise RuntimeError(f"chromium {method}: {message['error']}")
-                            return message.get("result", {})
+    def __exit__(self, *_exc) -> None:
+        self._socket.close()
+        self._end()
 
-                call("Emulation.setDeviceMetricsOverride", width=size[0], height=size[1], deviceScaleFactor=1,
-                     mobile=False)  # the page's viewport, exactly (the window's size includes its frame)
-                call("Page.navigate", url=url)
-                while True:
-                    found = call("Runtime.evaluate", expression="document.querySelectorAll('canvas').length")
-                    if found.get("result", {}).get("value", 0) > 0:
-                        break
-                    if time.monotonic() > deadline:
-                        raise RuntimeError(f"{url}: no canvas within {BROWSER_TIMEOUT_S:.0f} s")
-                    time.sleep(0.2)
-                time.sleep(settle_s)
-                # then until two captures agree: the paused page is still once its fade-in is over, which takes
-                # longer than settle_s where software WebGL shares a loaded machine
-                shot = call("Page.captureScreenshot", format="png")["data"]
-                still_until = time.monotonic() + STILL_TIMEOUT_S
-                while time.monotonic() < still_until:
-                    time.sleep(STILL_INTERVAL_S)
-                    previous, shot = shot, call("Page.captureScreenshot", format="png")["data"]
-                    if shot == previous:
-                        break
-                return base64.b64decode(shot)
-        finally:
-            process.terminate()
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+    def _end(self) -> None:
+        self._process.terminate()
+        try:
+            self._process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+        self._profile.cleanup()
+
+    def call(self, method: str, **params):
+        """The result of DevTools command `method` (RuntimeError on its error, TimeoutError after
+        `BROWSER_TIMEOUT_S`)."""
+        import json
+
+        ident = next(self._counter)
+        self._socket.send(json.dumps({"id": ident, "method": method, "params": params}))
+        while True:
+            message = json.loads(self._socket.recv(timeout=BROWSER_TIMEOUT_S))
+            if message.get("id") == ident:
+                if "error" in message:
+                    raise RuntimeError(f"chromium {method}: {message['error']}")
+                return message.get("result", {})
+
+    def evaluate(self, expression: str):
+        """The value of a JavaScript expression in the page."""
+        return self.call("Runtime.evaluate", expression=expression, returnByValue=True).get("result", {}).get("value")
+
+    def open(self, url: str) -> None:
+        """Load `url` and wait until its 3D canvas exists (at most `BROWSER_TIMEOUT_S`)."""
+        self.call("Page.navigate", url=url)
+        deadline = time.monotonic() + BROWSER_TIMEOUT_S
+        while not self.evaluate("document.querySelectorAll('canvas').length"):
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{url}: no canvas within {BROWSER_TIMEOUT_S:.0f} s")
+            time.sleep(0.2)
 
 
-def screenshot_viewer(fit: Path, out: Path, *, size: tuple[int, int] = (1280, 800), extra: tuple[str, ...] = (),
-                      settle_s: float = SETTLE_S) -> str:
-    """Start the viewer of `fit`, save a screenshot of its page to `out`; returns the URL it served."""
-    browser = chromium()
-    if browser is None:
-        raise RuntimeError("chromium is not installed (apt-get install chromium)")
-    command = [sys.executable, "-m", "smplx_jax.cli", "view", str(fit), "--paused", "--port", str(free_port()),
-               *extra]
+def browser_screenshot(browser: str, url: str, size: tuple[int, int], *, settle_s: float = SETTLE_S) -> bytes:
+    """PNG bytes of `url` in headless Chromium (`DevToolsPage`): open the page, wait until its 3D canvas exists, let
+    it draw for `settle_s` seconds of real time, then capture until two captures `STILL_INTERVAL_S` apart agree (the
+    page is still)."""
+    import base64
+
+    with DevToolsPage(browser, size) as page:
+        page.open(url)
+        time.sleep(settle_s)
+        # then until two captures agree: the paused page is still once its fade-in is over, which takes longer than
+        # settle_s where software WebGL shares a loaded machine
+        shot = page.call("Page.captureScreenshot", format="png")["data"]
+        still_until = time.monotonic() + STILL_TIMEOUT_S
+        while time.monotonic() < still_until:
+            time.sleep(STILL_INTERVAL_S)
+            previous, shot = shot, page.call("Page.captureScreenshot", format="png")["data"]
+            if shot == previous:
+                break
+        return base64.b64decode(shot)
+
+
+@contextlib.contextmanager
+def running_view(fit: Path, *options: str) -> Iterator[str]:
+    """`smplx-jax view FIT OPTIONS` on a free local port, for the `with` block: yields its URL; on exit, Ctrl-C
+    (SIGINT), then SIGKILL if it has not ended within 20 s."""
+    command = [sys.executable, "-m", "smplx_jax.cli", "view", str(fit), "--port", str(free_port()), *options]
     log = tempfile.TemporaryFile(mode="w+")  # not a pipe: a full pipe would stall the server
     viewer = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=log, text=True,
                               env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:
-        url = _wait_for_url(viewer, log)
-        Path(out).write_bytes(browser_screenshot(browser, url, size, settle_s=settle_s))
-        return url
+        yield _wait_for_url(viewer, log)
     finally:
         viewer.send_signal(signal.SIGINT)
         try:
@@ -146,6 +174,17 @@ def screenshot_viewer(fit: Path, out: Path, *, size: tuple[int, int] = (1280, 80
         if viewer.stdout is not None:
             viewer.stdout.close()
         log.close()
+
+
+def screenshot_viewer(fit: Path, out: Path, *, size: tuple[int, int] = (1280, 800), extra: tuple[str, ...] = (),
+                      settle_s: float = SETTLE_S) -> str:
+    """Start the viewer of `fit` (paused), save a screenshot of its page to `out`; returns the URL it served."""
+    browser = chromium()
+    if browser is None:
+        raise RuntimeError("chromium is not installed (apt-get install chromium)")
+    with running_view(fit, "--paused", *extra) as url:
+        Path(out).write_bytes(browser_screenshot(browser, url, size, settle_s=settle_s))
+        return url
 
 
 def _wait_for_url(viewer: subprocess.Popen, log) -> str:
