@@ -90,14 +90,23 @@ def test_run_missing_video(tmp_path):
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason="needs the shared Pose2Sim sequence")
 @pytest.mark.parametrize(("extra", "fragment"), [
-    ([], "--by-order"),  # video names cam01.. are not the TOML's int_cam01_img..
+    ([], "--by-order"),  # video names cam01, cam02 pair with none of north, east, south, west
     (["--by-order"], "the same number"),  # 2 videos, 4 calibrated cameras
     (["--frames", "9:3"], "--frames"),
     (["--iterations", "0"], "--iterations"),
 ])
 def test_run_argument_errors(tmp_path, extra, fragment):
+    """Refused before detection. The calibration's cameras carry names that no pairing rule pairs with the videos'
+    (the TOML's own int_cam01_img.. pair with cam01.. since the one camera-pairing rule)."""
+    from smplx_jax import Cameras
+    from smplx_jax.io import load_cameras, save_cameras
+
+    cameras = load_cameras(SHARED / "calibration" / "Calib_scene.toml")
+    calibration = tmp_path / "other_names.json"
+    save_cameras(Cameras(("north", "east", "south", "west"), cameras.image_size, cameras.K, cameras.dist, cameras.R,
+                         cameras.t), calibration)
     videos = [str(SHARED / "videos" / f"cam0{i}.mp4") for i in (1, 2)]
-    code, _, stderr = run_cli(["run", "--calib", str(SHARED / "calibration" / "Calib_scene.toml"),
-                               "--videos", *videos, "--out", str(tmp_path / "out"), *extra])
+    code, _, stderr = run_cli(["run", "--calib", str(calibration), "--videos", *videos, "--out", str(tmp_path / "out"),
+                               *extra])
     assert code == 2 and fragment in stderr and len(stderr.strip().splitlines()) == 1, stderr
     assert not (tmp_path / "out" / "keypoints.npz").exists(), "detection ran despite the bad arguments"
