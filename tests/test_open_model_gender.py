@@ -231,7 +231,7 @@ def test_fit_records_the_gender_it_used(tmp_path_factory):
     out = tmp_path_factory.mktemp("female_fit")
     code, _, err = run_cli(["fit", "--calib", str(demo["folder"] / "calibration.json"), "--keypoints",
                             str(demo["folder"] / "keypoints.npz"), "--out", str(out), "--gender", "female",
-                            "--iterations", "3", "--quiet", "--accept-poor"])
+                            "--quiet", "--accept-poor"])  # the default iterations: the CLI tests' compiled fit serves
     assert code == 0, err
     fit = load_fit(out / "fit.npz")
     assert fit["gender"] == "female" and fit["model_sha256"] == smplx_jax.load_model(gender="female").sha256
