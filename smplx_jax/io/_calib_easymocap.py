@@ -82,6 +82,9 @@ def shared_names(source: str, intri_names: list[str], extri_names: list[str]) ->
     """The cameras both files name, in `intri.yml`'s order; a warning names those only one file has (EasyMocap
     keeps the intrinsics of every camera it ever calibrated, the extrinsics of one session's)."""
     names = [name for name in intri_names if name in extri_names]
+    if not intri_names and not extri_names:
+        raise ValueError(f"{source}: no cameras found: 'names' is empty in {INTRINSICS_NAME} and {EXTRINSICS_NAME}; "
+                         "expected at least one camera")
     if not names:
         raise ValueError(f"{source}: no camera is in both files: {INTRINSICS_NAME} names {intri_names}, "
                          f"{EXTRINSICS_NAME} {extri_names}; expected the same cameras in both")
