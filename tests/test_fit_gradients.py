@@ -33,15 +33,15 @@ FD_RTOL = 2e-4
 """Central differences against the implicit derivative: |fd - ad| <= FD_RTOL |ad| + FD_ATOL (the steps below keep the
 truncation error O(h^2) and the solve's residual error O(decrement / h) well under it)."""
 FD_ATOL = 1e-9
-MODES_RTOL = 1e-7
-"""jax.jvp, jax.vjp and jax.grad give one derivative: the same up to the adjoint solves' tolerance."""
+MODES_RTOL = 1e-6
+"""jax.jvp, jax.vjp and jax.grad give one derivative: the same up to the adjoint solves' tolerance (relative residual
+1e-9, times the condition of H: 1.1e-7 measured for camera 0's intrinsics)."""
 COST_RTOL = 1e-12
 """The differentiable path's cost (traced weights, pixels in units of the robust scale) is the fit's cost."""
 VMAP_RTOL = 1e-8
 """Two sequences solved under vmap: each as solved alone."""
 
-# Directions, one per input kind: (name, field of FitInputs, builder, step). A builder returns a direction with
-# the field's shape; steps are small against the field's scale (pixels, metres, dimensionless weights).
+# Input kinds, each moved along one direction of its own field (_direction), with a step small against its scale.
 KINDS = ("pixels", "confidence", "K", "t", "robust_scale_px", "smooth_joints_weight")
 
 
@@ -98,7 +98,7 @@ def _direction(inputs, kind, rng):
     """(direction, step) of one input kind: only that field moves."""
     zero = _zeros(inputs)
     if kind == "pixels":
-        return eqx.tree_at(lambda i: i.pixels, zero, jnp.asarray(rng.normal(size=inputs.pixels.shape))), 1e-2
+        return eqx.tree_at(lambda i: i.pixels, zero, jnp.asarray(rng.normal(size=inputs.pixels.shape))), 1e-3
     if kind == "confidence":  # only where it counts (and away from the thresholds: a step of 1e-4)
         d = rng.normal(size=inputs.confidence.shape) * (np.asarray(inputs.confidence) > 0.5)
         return eqx.tree_at(lambda i: i.confidence, zero, jnp.asarray(d)), 1e-4

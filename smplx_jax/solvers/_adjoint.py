@@ -48,8 +48,9 @@ class AdjointSettings:
 
     rtol: float = 1e-9
     """Stop the outer conjugate gradients once |H v - b| <= rtol |b| (Euclidean norms)."""
-    iterations: int = 30
-    """Most outer iterations (one exact H-vector product each)."""
+    iterations: int = 100
+    """Most outer iterations (one exact H-vector product each; 26-29 reach 1e-10 on the small test problem without
+    the prior's curvature in the preconditioner)."""
     inner_rtol: float = 1e-10
     """Relative residual of each inner Gauss-Newton solve (the preconditioner; tight, so that it is a fixed linear
     operator for the outer iterations)."""
