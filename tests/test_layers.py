@@ -20,14 +20,14 @@ ALLOWED = {
     "solvers": {"_records"},
     "fitting": {"model", "cameras", "landmarks", "solvers", "_records"},
     "io": {"model", "cameras", "landmarks"},
-    "detect": {"io", "landmarks", "_progress"},
+    "detect": {"io", "landmarks", "_progress", "_children"},
     "evaluation": {"model", "cameras", "landmarks", "io"},
     "viz": {"model", "cameras", "landmarks"},
-    "batch": {"io", "fitting", "_progress"},
+    "batch": {"io", "fitting", "_progress", "_children"},
     "cli": ANYTHING,
 }
 """Floor -> the other parts of smplx_jax its modules may import (ANYTHING: no restriction)."""
-LEAF_MODULES = {"_progress", "_records"}
+LEAF_MODULES = {"_progress", "_records", "_children"}
 """Top-level modules that sit beside the floors and import nothing of smplx_jax."""
 
 

@@ -12,7 +12,7 @@ progress line (sessions done, rate, time left).
 - **The local pool** (``concurrent.futures.ProcessPoolExecutor``, started by spawning), the default where Ray is
   not installed: the same manifest, with at most ``workers`` sessions in flight. When a worker dies the pool
   breaks: every session in flight then is retried once in a new pool (an innocent bystander of a crash counts an
-  attempt too). Workers end with the command however it ends (``_worker.die_with_parent``: SIGKILL from the kernel
+  attempt too). Workers end with the command however it ends (``smplx_jax._children.die_with_parent``: SIGKILL from the kernel
   when the command dies, SIGKILL included); a stopped command (SIGTERM, Ctrl-C) ends them at once and removes the
   temporary folders of the sessions they were running.
 
@@ -33,7 +33,8 @@ from pathlib import Path
 from smplx_jax._progress import Progress
 from smplx_jax.batch._manifest import DONE, FAILED, Record, now, read_manifest, write_manifest
 from smplx_jax.batch._sessions import Session
-from smplx_jax.batch._worker import Job, die_with_parent, error_line, remove_partial, run_session
+from smplx_jax._children import die_with_parent
+from smplx_jax.batch._worker import Job, error_line, remove_partial, run_session
 
 ENGINES = ("auto", "ray", "local")
 """``auto``: Ray where it is installed, else the local pool."""

@@ -23,37 +23,6 @@ Job = Callable[[Session, Path], dict]
 """``job(session, folder) -> {"quality": str | None, "seconds": {...}}``: processes one session and writes its
 outputs into ``folder`` (an empty temporary folder). Raising fails the session with the exception's first line."""
 
-PR_SET_PDEATHSIG = 1
-"""Linux prctl option: the signal the kernel sends a process when its parent ends (linux/prctl.h)."""
-PARENT_POLL_S = 0.5
-"""How often a worker's watchdog checks that its parent still runs, seconds (where prctl is not available)."""
-
-
-def die_with_parent(parent: int) -> None:
-    """Make this worker process end when process ``parent`` (the batch command) ends, however it ends: the kernel
-    sends SIGKILL on Linux (``PR_SET_PDEATHSIG``), and a watchdog thread polls the parent's id as a fallback. The
-    same mechanism as the detection workers' (``smplx_jax.detect``); a pool's ``initializer``."""
-    import ctypes
-    import signal
-    import sys
-    import threading
-
-    if sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-        except (OSError, AttributeError):
-            pass
-    if os.getppid() != parent:  # the parent ended before the kernel was told
-        os._exit(1)
-    threading.Thread(target=_watch_parent, args=(parent,), name="parent-watchdog", daemon=True).start()
-
-
-def _watch_parent(parent: int) -> None:
-    while os.getppid() == parent:
-        time.sleep(PARENT_POLL_S)
-    os._exit(1)
-
-
 def partial_folders(out: Path, session: str) -> list[Path]:
     """Temporary folders of ``session`` under ``out`` left by attempts that did not finish."""
     final = Path(out) / session

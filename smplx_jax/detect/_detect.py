@@ -8,14 +8,13 @@ resume folder is then removed.
 Every chunk starts with new Holistic graphs and the subject track read back from its saved state, in a first run and
 in a resumed one alike, so a resumed detection equals an uninterrupted one bit for bit (MediaPipe's tracking state
 cannot be saved). Workers end with their parent however it ends (on Linux the kernel sends them SIGKILL,
-`PR_SET_PDEATHSIG`; elsewhere, and as a fallback, a watchdog thread polls the parent's id); SIGTERM to the parent
+`PR_SET_PDEATHSIG`, `smplx_jax._children`; elsewhere, and as a fallback, a watchdog thread polls the parent's id); SIGTERM to the parent
 stops the workers and raises `Terminated`, keeping the finished chunks.
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import dataclasses
 import functools
 import multiprocessing
@@ -33,6 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from smplx_jax._children import die_with_parent
 from smplx_jax.landmarks import PART_NAMES, PART_SIZES
 
 from . import _resume, _video
@@ -46,10 +46,6 @@ if TYPE_CHECKING:
 CHUNK_FRAMES = 25
 """Frames per resume chunk: an interrupted run loses at most this many frames per view. Each chunk starts MediaPipe's
 tracking afresh (module docstring)."""
-PARENT_POLL_S = 0.5
-"""How often a worker's watchdog checks that its parent still runs, seconds."""
-PR_SET_PDEATHSIG = 1
-"""Linux prctl option: the signal the kernel sends a process when its parent ends (linux/prctl.h)."""
 
 
 class Terminated(KeyboardInterrupt):
@@ -296,26 +292,10 @@ def _sigterm_raises(partial: Path):
         signal.signal(signal.SIGTERM, previous)
 
 
-def _die_with_parent(parent: int) -> None:
-    """Make this worker end when process `parent` ends, however it ends (SIGKILL included)."""
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    if os.getppid() != parent:  # the parent ended before the kernel was told
-        os._exit(1)
-    threading.Thread(target=_watch_parent, args=(parent,), name="parent-watchdog", daemon=True).start()
-
-
-def _watch_parent(parent: int) -> None:
-    while os.getppid() == parent:
-        time.sleep(PARENT_POLL_S)
-    os._exit(1)  # the parent is gone (its children were handed to another process): stop at once
-
-
 def _worker_main(index: int, job: _ViewJob, messages, log_path: str, parent: int) -> None:
     """Worker process: run one view, reporting ("frames", i, n), then ("done", i, n) or ("error", i, details)."""
     global _progress_queue
-    _die_with_parent(parent)
+    die_with_parent(parent)
     _progress_queue = _ViewMessages(messages, index)
     os.environ.setdefault("GLOG_minloglevel", "2")  # MediaPipe's C++ logging goes to the resume folder's log
     log = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
