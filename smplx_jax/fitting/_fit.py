@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import warnings
 from collections.abc import Sequence
 from typing import Callable
 
@@ -24,6 +23,7 @@ from smplx_jax.fitting._problem import FitProblem, prepare
 from smplx_jax.fitting._quality import FitQuality, QualityLimits, assess_fit, detection_size_px
 from smplx_jax.fitting._sharded import solve_windows, stack_windows, window_devices, window_mesh
 from smplx_jax.fitting._stages import Stage
+from smplx_jax.fitting._start import quiet_nanmedian
 from smplx_jax.fitting._variables import Layout
 from smplx_jax.landmarks import NUM_BODY_LANDMARKS, NUM_LANDMARKS, Keypoints
 from smplx_jax.model import BodyParams, SMPLXModel, assess_shape, pose_points
@@ -351,9 +351,7 @@ def detection_agreement(cameras: Cameras, body_3d: np.ndarray, body_2d: np.ndarr
     error = np.linalg.norm(projected - detected[..., :2], axis=-1)
     seen = detected[..., 2] > threshold
     count = seen.sum(-1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        median = np.nanmedian(np.where(seen, error, np.nan), axis=-1)
+    median = quiet_nanmedian(np.where(seen, error, np.nan), axis=-1)
     far = (seen & (error > far_px)).sum(-1)
     disagree = (count >= 3) & (far >= share * np.maximum(count, 1))
     return np.where(count > 0, median, np.nan), disagree.T
